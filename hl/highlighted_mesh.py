@@ -1,0 +1,185 @@
+"""The common currency of every operation: a mesh with per-vertex probabilities.
+
+A :class:`HighlightedMesh` is what ``hl.highlight`` returns (as ``.mesh``),
+what every edit takes and gives back, and what segmentation reads per class.
+It may carry the :class:`~hl.field.HighlightField` that made ``p``, so that
+operations which create vertices can query it instead of interpolating.
+
+On disk the region rides with the mesh file as sidecars, so that any
+command can pick it up with ``--from FILE``::
+
+    out.ply                   geometry (PLY also stores p as vertex property "highlight")
+    out.probabilities.npy     p, float32, one per vertex in file order
+    out.field/                the field (field.safetensors + field.json), when there is one
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .errors import InputError
+from .field import HighlightField
+from .mesh import MESH_EXTENSIONS, check_input_file, load_mesh, validate_mesh
+from .probabilities import load_probabilities, save_probabilities, validate_probabilities
+
+HIGHLIGHT = np.array([204, 255, 0], dtype=np.float64) / 255
+GRAY = np.array([180, 180, 180], dtype=np.float64) / 255
+#: Name of the float vertex property that holds p in PLY files.
+PLY_PROPERTY = "highlight"
+
+
+def sidecar_paths(path: str | os.PathLike) -> tuple[Path, Path]:
+    """``(probabilities.npy, field folder)`` that ride with mesh file ``path``."""
+    path = Path(path)
+    stem = path.with_suffix("")
+    return Path(f"{stem}.probabilities.npy"), Path(f"{stem}.field")
+
+
+def highlight_colors(p: np.ndarray, threshold: float = 0.5) -> np.ndarray:
+    """Per-vertex RGBA uint8: highlighter yellow where ``p >= threshold``, gray elsewhere."""
+    rgb = np.where((np.asarray(p) >= threshold)[:, None], HIGHLIGHT, GRAY)
+    return np.concatenate([np.round(rgb * 255), np.full((len(rgb), 1), 255)], axis=1).astype(np.uint8)
+
+
+@dataclass
+class HighlightedMesh:
+    """A triangle mesh with a probability per vertex.
+
+    Attributes
+    ----------
+    V : (n, 3) float64
+    F : (m, 3) int64
+    p : (n,) float32 in [0, 1]
+    field : HighlightField or None
+        The field that produced ``p``, in its own frame; None for
+        probabilities that came from a file.
+    """
+
+    V: np.ndarray
+    F: np.ndarray
+    p: np.ndarray
+    field: HighlightField | None = None
+
+    def __post_init__(self):
+        mesh = validate_mesh(self.V, self.F)
+        self.V, self.F = mesh.V, mesh.F
+        self.p = validate_probabilities(self.p, len(self.V))
+
+    @property
+    def mask(self) -> np.ndarray:
+        """(n,) bool, ``p >= 0.5``."""
+        return self.p >= 0.5
+
+    def replace(self, V=None, F=None, p=None, field="keep") -> "HighlightedMesh":
+        """A copy with some parts replaced (the field is kept unless given)."""
+        return HighlightedMesh(self.V if V is None else V, self.F if F is None else F,
+                               self.p if p is None else p, self.field if field == "keep" else field)
+
+    def save(self, path: str | os.PathLike) -> list[Path]:
+        """Write the mesh (format from the extension) and its sidecars; return the paths written."""
+        return save_highlighted(self, path)
+
+    @classmethod
+    def load(cls, path: str | os.PathLike, probabilities: str | os.PathLike | None = None) -> "HighlightedMesh":
+        """Read a mesh and the region riding with it (see module docstring)."""
+        return load_highlighted(path, probabilities)
+
+
+def save_highlighted(hm: HighlightedMesh, path: str | os.PathLike, threshold: float = 0.5) -> list[Path]:
+    """Write ``hm`` to ``path`` plus ``.probabilities.npy`` (and ``.field/``).
+
+    PLY output stores p as the float vertex property ``highlight`` and
+    colours vertices (highlight where ``p >= threshold``, gray elsewhere);
+    other formats carry colours where they can and rely on the sidecar.
+    """
+    path = Path(path)
+    if path.suffix.lower() not in MESH_EXTENSIONS:
+        raise InputError(f"{path}: unsupported output format '{path.suffix or '(none)'}' "
+                         f"(use one of {', '.join(MESH_EXTENSIONS)})")
+    write_mesh(path, hm.V, hm.F, vertex_colors=highlight_colors(hm.p, threshold),
+               vertex_attributes={PLY_PROPERTY: hm.p})
+    p_path, field_path = sidecar_paths(path)
+    save_probabilities(p_path, hm.p)
+    written = [path, p_path]
+    if hm.field is not None:
+        tmp = field_path.with_name(field_path.name + ".tmp")
+        shutil.rmtree(tmp, ignore_errors=True)
+        hm.field.save(tmp)
+        shutil.rmtree(field_path, ignore_errors=True)
+        os.replace(tmp, field_path)
+        written.append(field_path)
+    elif field_path.exists():
+        shutil.rmtree(field_path)  # a stale field must not ride with new probabilities
+    return written
+
+
+def write_mesh(path: str | os.PathLike, V: np.ndarray, F: np.ndarray, vertex_colors=None,
+               face_colors=None, vertex_attributes: dict | None = None) -> Path:
+    """Write a mesh atomically through trimesh, in the format of ``path``'s extension.
+
+    Parameters
+    ----------
+    V : (n, 3) float64
+    F : (m, 3) int64
+    vertex_colors, face_colors : (n, 4) / (m, 4) uint8, optional
+    vertex_attributes : dict of name -> (n,) float, optional
+        Written as extra float vertex properties (PLY only).
+    """
+    import trimesh
+
+    from .atomic import atomic_path
+
+    path = Path(path)
+    mesh = trimesh.Trimesh(V, F, process=False)
+    if face_colors is not None:
+        mesh.visual = trimesh.visual.ColorVisuals(mesh, face_colors=face_colors)
+    elif vertex_colors is not None:
+        mesh.visual = trimesh.visual.ColorVisuals(mesh, vertex_colors=vertex_colors)
+    if vertex_attributes and path.suffix.lower() == ".ply":
+        for name, values in vertex_attributes.items():
+            mesh.vertex_attributes[name] = np.asarray(values, dtype=np.float32)
+    with atomic_path(path) as tmp:
+        mesh.export(tmp, file_type=path.suffix.lower().lstrip("."))
+    return path
+
+
+def load_highlighted(path: str | os.PathLike, probabilities: str | os.PathLike | None = None) -> HighlightedMesh:
+    """Read a mesh and its region: explicit ``probabilities`` file, else the
+    ``.probabilities.npy`` sidecar, else the PLY ``highlight`` property;
+    the ``.field/`` sidecar when present."""
+    path = check_input_file(path)
+    mesh = load_mesh(path)
+    p_path, field_path = sidecar_paths(path)
+    if probabilities is not None:
+        p = load_probabilities(probabilities, mesh.n_vertices)
+    elif p_path.is_file():
+        p = load_probabilities(p_path, mesh.n_vertices)
+    else:
+        p = _ply_highlight_property(path, mesh.n_vertices)
+        if p is None:
+            raise InputError(f"{path}: no region rides with this mesh (expected {p_path.name} beside it, "
+                             f"or a PLY '{PLY_PROPERTY}' vertex property)")
+    field = HighlightField.load(field_path) if field_path.is_dir() and probabilities is None else None
+    return HighlightedMesh(mesh.V, mesh.F, p, field)
+
+
+def _ply_highlight_property(path: Path, n_vertices: int):
+    if path.suffix.lower() != ".ply":
+        return None
+    import trimesh
+
+    try:
+        loaded = trimesh.load(path, process=False, force="mesh")
+        values = loaded.metadata.get("_ply_raw", {}).get("vertex", {}).get("data", None)
+        if values is not None and PLY_PROPERTY in values.dtype.names:
+            return validate_probabilities(values[PLY_PROPERTY], n_vertices, source=f"{path} ({PLY_PROPERTY})")
+    except InputError:
+        raise
+    except Exception:
+        return None
+    return None
