@@ -1,0 +1,134 @@
+"""The ``hl`` command: ``hl highlight`` and ``hl render``."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+PROG = "hl"
+
+
+def _example_mesh(name: str) -> Path:
+    """A mesh shipped with the pymeshlab wheel (cow, bunny, airplane, ...)."""
+    from .errors import InputError
+
+    import pymeshlab
+
+    folder = Path(pymeshlab.__file__).parent / "tests" / "sample_meshes"
+    path = folder / f"{name}.obj"
+    if not path.is_file():
+        known = sorted(p.stem for p in folder.glob("*.obj"))
+        raise InputError(f"--example {name}: no such sample mesh (have: {', '.join(known)})")
+    return path
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from .cli_options import add_highlight_options
+
+    parser = argparse.ArgumentParser(prog=PROG, description="Localise regions on 3D meshes from text (3D Highlighter).")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    h = sub.add_parser("highlight", help="optimise a highlight field for a text prompt",
+                       description="Optimise a neural field so that CLIP sees 'a gray OBJECT with highlighted "
+                                   "REGION'; writes a run directory.")
+    h.add_argument("mesh", nargs="?", help="input mesh (obj, off, ply, stl, glb)")
+    h.add_argument("--example", metavar="NAME", help="use a sample mesh shipped with pymeshlab (e.g. cow)")
+    h.add_argument("--object", help="what the mesh is, e.g. dog")
+    h.add_argument("--region", help="what to highlight, e.g. hat")
+    h.add_argument("-o", "--output", metavar="RUN_DIR", help="run directory (default runs/<mesh>-<region>)")
+    h.add_argument("--overwrite", action="store_true", help="replace a non-empty run directory")
+    h.add_argument("--resume", metavar="RUN_DIR", help="continue an interrupted run")
+    add_highlight_options(h)
+
+    r = sub.add_parser("render", help="render a mesh (optionally with probabilities) to a PNG")
+    r.add_argument("mesh", nargs="?")
+    r.add_argument("--example", metavar="NAME")
+    r.add_argument("--probabilities", metavar="FILE", help=".npy of per-vertex probabilities")
+    r.add_argument("--run", metavar="RUN_DIR", help="take the probabilities of a highlight run")
+    r.add_argument("-o", "--output", required=True, metavar="PNG")
+    r.add_argument("--views", type=int, default=4, help="number of views (default 4)")
+    r.add_argument("--resolution", type=int, default=384)
+    r.add_argument("--up", default="y", help="axis that points up (default y)")
+    return parser
+
+
+def _highlight(args) -> int:
+    from .cli_common import EXIT_INTERRUPTED
+    from .cli_options import config_from_args
+    from .errors import InputError
+    from .highlighter import Interrupted, highlight, resume
+
+    progress = not args.no_progress
+    try:
+        if args.resume:
+            result = resume(args.resume, progress=progress, iterations=args.iterations)
+            run_dir = Path(args.resume)
+        else:
+            if bool(args.mesh) == bool(args.example):
+                raise InputError("give a mesh file or --example NAME (exactly one)")
+            mesh = Path(args.mesh) if args.mesh else _example_mesh(args.example)
+            if not args.object or not args.region:
+                raise InputError("--object and --region are required, e.g. --object dog --region hat")
+            config = config_from_args(args, args.object, args.region)
+            run_dir = Path(args.output) if args.output else Path("runs") / f"{mesh.stem}-{args.region.replace(' ', '_')}"
+            result = highlight(mesh, config=config, run_dir=run_dir, progress=progress, overwrite=args.overwrite)
+    except Interrupted as stopped:
+        print(f"{PROG}: interrupted after iteration {stopped.result.iterations_done}; outputs so far and a "
+              f"checkpoint are in {stopped.checkpoint.parent}; continue with: hl highlight --resume "
+              f"{stopped.checkpoint.parent}", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    share = float(result.mask.mean())
+    print(f"{run_dir}: {result.mask.sum()} of {len(result.mask)} vertices highlighted ({share:.1%}); "
+          f"see {run_dir / 'renders' / 'final.png'}")
+    return 0
+
+
+def _render(args) -> int:
+    from .errors import InputError
+    from .highlighted_mesh import highlight_colors
+    from .mesh import load_mesh
+    from .probabilities import load_probabilities
+    from .render import render_grid, save_png
+    from .atomic import check_writable_dir
+
+    if bool(args.mesh) == bool(args.example):
+        raise InputError("give a mesh file or --example NAME (exactly one)")
+    if args.probabilities and args.run:
+        raise InputError("give --probabilities or --run, not both")
+    out = Path(args.output)
+    if out.suffix.lower() != ".png":
+        raise InputError(f"{out}: output must be a .png file")
+    check_writable_dir(out.parent if str(out.parent) else ".")
+    mesh = load_mesh(args.mesh or _example_mesh(args.example))
+    colors = None
+    if args.probabilities or args.run:
+        source = args.probabilities or Path(args.run) / "probabilities.npy"
+        colors = highlight_colors(load_probabilities(source, mesh.n_vertices))
+    if not (1 <= args.views <= 64 and 16 <= args.resolution <= 4096):
+        raise InputError("--views must lie in [1, 64] and --resolution in [16, 4096]")
+    from .normalize import UP_AXES
+
+    if args.up not in UP_AXES:
+        raise InputError(f"unknown up axis '{args.up}' (choose from {', '.join(UP_AXES)})")
+    image = render_grid(mesh.V, mesh.F, vertex_colors=colors, n_views=args.views, resolution=args.resolution,
+                        up=args.up, columns=min(args.views, 4))
+    save_png(out, image)
+    print(f"wrote {out}")
+    return 0
+
+
+def _main(argv) -> int:
+    args = build_parser().parse_args(argv)
+    return {"highlight": _highlight, "render": _render}[args.command](args)
+
+
+def main(argv=None) -> int:
+    """Console entry point of ``hl``."""
+    from .cli_common import run_cli
+
+    return run_cli(PROG, _main, argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,82 @@
+"""Highlighter options shared by ``hl highlight``, ``hl-edit`` and ``hl-segment``."""
+
+from __future__ import annotations
+
+import argparse
+import math
+
+from .config import PRESETS, HighlightConfig, preset
+from .errors import InputError
+from .normalize import UP_AXES
+
+
+def add_highlight_options(parser: argparse.ArgumentParser, group_title: str = "highlighter options") -> None:
+    """Add the options that configure an optimisation (all default to the preset's values)."""
+    g = parser.add_argument_group(group_title)
+    g.add_argument("--preset", default="paper", choices=sorted(PRESETS),
+                   help="base configuration (default: paper = the paper's settings)")
+    g.add_argument("--clip", default=None, metavar="SPEC",
+                   help="CLIP model: ARCH:PRETRAINED (e.g. ViT-B-32:openai), ARCH:/path/to/checkpoint, "
+                        "ARCH:random (testing only) or auto (default: ViT-L-14:openai on CUDA, ViT-B-32:openai "
+                        "on CPU; $HL_CLIP_CHECKPOINT overrides auto)")
+    g.add_argument("--iterations", type=int, default=None, metavar="N", help="optimisation steps (paper: 2500)")
+    g.add_argument("--views", type=int, default=None, metavar="N", help="views per iteration (paper: 5)")
+    g.add_argument("--lr", type=float, default=None, help="Adam learning rate (paper: 1e-4)")
+    g.add_argument("--seed", type=int, default=None, help="random seed (default 0); same seed, same result on CPU")
+    g.add_argument("--device", default=None, help="auto, cpu, cuda or cuda:N (default auto)")
+    g.add_argument("--up", default=None, choices=UP_AXES, help="axis of the mesh that points up (default y)")
+    g.add_argument("--primary-view", default=None, metavar="AZIM,ELEV",
+                   help="primary view in degrees (default: the best of a 360-degree ring, scored by CLIP)")
+    g.add_argument("--field-budget", default=None, metavar="N|exact",
+                   help="field evaluations per iteration (default 4096; 'exact' = every vertex every iteration)")
+    g.add_argument("--checkpoint-every", type=int, default=None, metavar="N",
+                   help="write a resumable checkpoint every N iterations (default 100)")
+    g.add_argument("--no-progress", action="store_true", help="no progress bars")
+
+
+def parse_primary_view(text: str) -> tuple[float, float]:
+    """'AZIM,ELEV' in degrees -> (azimuth, elevation) in radians."""
+    try:
+        azim, elev = (float(x) for x in text.split(","))
+    except ValueError:
+        raise InputError(f"--primary-view '{text}': expected AZIM,ELEV in degrees, e.g. 30,10") from None
+    if not (math.isfinite(azim) and math.isfinite(elev)) or abs(elev) > 90:
+        raise InputError(f"--primary-view '{text}': elevation must lie in [-90, 90] degrees")
+    return math.radians(azim), math.radians(elev)
+
+
+def config_from_args(args: argparse.Namespace, object: str | None = None, region: str | None = None
+                     ) -> HighlightConfig:
+    """The :class:`HighlightConfig` that the parsed options describe."""
+    config = preset(args.preset)
+    if object is not None:
+        config.object = object
+    if region is not None:
+        config.region = region
+    if args.clip is not None:
+        config.clip = args.clip
+    if args.iterations is not None:
+        config.optim.iterations = args.iterations
+    if args.views is not None:
+        config.views.n_views = args.views
+    if args.lr is not None:
+        config.optim.lr = args.lr
+    if args.seed is not None:
+        config.optim.seed = args.seed
+    if args.device is not None:
+        config.device = args.device
+    if args.up is not None:
+        config.up = args.up
+    if args.primary_view is not None:
+        config.views.primary_view = parse_primary_view(args.primary_view)
+    if args.field_budget is not None:
+        if args.field_budget == "exact":
+            config.optim.field_budget = None
+        else:
+            try:
+                config.optim.field_budget = int(args.field_budget)
+            except ValueError:
+                raise InputError(f"--field-budget '{args.field_budget}': expected a number or 'exact'") from None
+    if args.checkpoint_every is not None:
+        config.optim.checkpoint_every = args.checkpoint_every
+    return config

@@ -1,0 +1,276 @@
+"""CLIP models through open_clip: naming, loading, encoding.
+
+``--clip`` names a model in one of these ways:
+
+* ``ARCH:PRETRAINED`` - open_clip architecture and pretrained tag, e.g.
+  ``ViT-B-32:openai``; weights come through open_clip's normal download and
+  cache on first use;
+* ``ARCH:/path/to/checkpoint`` - a local file: an OpenAI-format or open_clip
+  state dict (``.pt``/``.bin``, read with ``torch.load(weights_only=True)``),
+  ``.safetensors``, or an OpenAI TorchScript archive;
+* ``ARCH:random`` - random weights, for timing and tests only (loud warning);
+* ``auto`` - ``$HL_CLIP_CHECKPOINT`` when set, else the paper's
+  ``ViT-L-14:openai`` on CUDA and ``ViT-B-32:openai`` on CPU.
+
+``hl-tiny`` is a tiny architecture shipped for tests (random weights only).
+A model whose weights cannot be had stops with one :class:`InputError` line;
+weights are never substituted.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import zipfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import torch
+
+from .errors import InputError
+
+log = logging.getLogger("hl")
+
+CONFIG_DIR = Path(__file__).parent / "clip_configs"
+CHECKPOINT_ENV = "HL_CLIP_CHECKPOINT"
+OPENAI_MEAN = (0.48145466, 0.4578275, 0.40821073)
+OPENAI_STD = (0.26862954, 0.26130258, 0.27577711)
+
+
+def resolve_clip_spec(spec: str, device: torch.device) -> str:
+    """Turn ``auto`` into a concrete model name."""
+    if spec != "auto":
+        return spec
+    env = os.environ.get(CHECKPOINT_ENV)
+    if env:
+        return env
+    return "ViT-L-14:openai" if device.type == "cuda" else "ViT-B-32:openai"
+
+
+def _register_shipped_configs() -> None:
+    import open_clip
+
+    known = set(open_clip.list_models())
+    for path in CONFIG_DIR.glob("*.json"):
+        if path.stem not in known:
+            open_clip.add_model_config(path)
+
+
+def parse_clip_spec(spec: str) -> tuple[str, str]:
+    """``'ARCH:WEIGHTS'`` -> (arch, weights); a bare existing path -> ('', path)."""
+    if ":" not in spec:
+        if Path(spec).exists():
+            return "", spec
+        raise InputError(f"--clip '{spec}': expected ARCH:PRETRAINED (e.g. ViT-B-32:openai), "
+                         "ARCH:/path/to/checkpoint, ARCH:random or auto")
+    arch, weights = spec.split(":", 1)
+    return arch, weights
+
+
+@dataclass
+class ClipModel:
+    """A frozen CLIP model with the preprocessing it expects.
+
+    Attributes
+    ----------
+    model : torch.nn.Module
+        open_clip model, eval mode, no parameter gradients.
+    tokenizer : callable
+    name : str
+        The resolved ``--clip`` spec.
+    image_size : int
+    mean, std : (3,) float32 tensors on the model's device
+    """
+
+    model: torch.nn.Module
+    tokenizer: object
+    name: str
+    image_size: int
+    mean: torch.Tensor
+    std: torch.Tensor
+    _text_cache: dict = field(default_factory=dict)
+
+    @property
+    def device(self) -> torch.device:
+        return self.mean.device
+
+    @torch.no_grad()
+    def encode_text(self, text: str) -> torch.Tensor:
+        """Unit text embedding (D,) float32, cached by text."""
+        if text not in self._text_cache:
+            tokens = self.tokenizer([text]).to(self.device)
+            emb = self.model.encode_text(tokens).float()[0]
+            self._text_cache[text] = emb / emb.norm()
+        return self._text_cache[text]
+
+    def encode_images(self, images: torch.Tensor) -> torch.Tensor:
+        """Unit image embeddings (B, D) of normalised CLIP inputs (B, 3, S, S); differentiable."""
+        emb = self.model.encode_image(images).float()
+        return emb / emb.norm(dim=-1, keepdim=True)
+
+
+def load_clip(spec: str, device: str | torch.device = "cpu") -> ClipModel:
+    """Load the CLIP model named by ``spec`` (see module docstring)."""
+    import open_clip
+
+    device = torch.device(device)
+    spec = resolve_clip_spec(spec, device)
+    _register_shipped_configs()
+    arch, weights = parse_clip_spec(spec)
+    if arch == "":
+        model = _model_from_bare_checkpoint(Path(weights))
+    else:
+        if arch not in open_clip.list_models():
+            raise InputError(f"--clip '{spec}': unknown CLIP architecture '{arch}' "
+                             f"(open_clip knows e.g. ViT-B-32, ViT-B-16, ViT-L-14, RN50)")
+        if weights == "random":
+            log.warning("*** CLIP '%s' has RANDOM weights: results mean nothing; use this for timing and tests only ***",
+                        arch)
+            with torch.random.fork_rng(devices=[]):
+                torch.manual_seed(0)  # the same random model in every process, so runs repeat
+                model = open_clip.create_model(arch, pretrained=None)
+        elif _looks_like_path(weights):
+            model = _model_from_checkpoint(arch, Path(weights))
+        else:
+            model = _model_from_hub(arch, weights, spec)
+    model = model.to(device).eval().requires_grad_(False)
+    cfg = getattr(model.visual, "preprocess_cfg", {}) or {}
+    size = model.visual.image_size
+    size = size[0] if isinstance(size, (tuple, list)) else int(size)
+    mean = torch.tensor(cfg.get("mean", OPENAI_MEAN), dtype=torch.float32, device=device)
+    std = torch.tensor(cfg.get("std", OPENAI_STD), dtype=torch.float32, device=device)
+    tokenizer = open_clip.get_tokenizer(arch) if arch else open_clip.get_tokenizer("ViT-B-32")
+    return ClipModel(model, tokenizer, spec, size, mean, std)
+
+
+def _looks_like_path(weights: str) -> bool:
+    return os.sep in weights or weights.startswith(".") or Path(weights).suffix in (
+        ".pt", ".pth", ".bin", ".safetensors", ".ckpt")
+
+
+def _model_from_hub(arch: str, tag: str, spec: str):
+    import open_clip
+
+    tags = open_clip.list_pretrained_tags_by_model(arch)
+    if tag not in tags:
+        raise InputError(f"--clip '{spec}': open_clip has no pretrained weights '{tag}' for {arch} "
+                         f"(known: {', '.join(tags) or 'none'}; or pass ARCH:/path/to/checkpoint or ARCH:random)")
+    if not _hub_cached(arch, tag) and not _hub_reachable():
+        raise InputError(_unreachable_message(spec))
+    try:
+        return open_clip.create_model(arch, pretrained=tag)
+    except (RuntimeError, FileNotFoundError, OSError) as exc:
+        if "download" in str(exc).lower() or "connect" in str(exc).lower():
+            raise InputError(_unreachable_message(spec)) from None
+        raise
+
+
+def _unreachable_message(spec: str) -> str:
+    arch = spec.split(":", 1)[0]
+    return (f"could not fetch CLIP weights '{spec}' (no route to the model hub and not in the local cache); "
+            f"pass a local checkpoint with --clip {arch}:/path/to/weights.pt or set {CHECKPOINT_ENV}={arch}:/path")
+
+
+def _hub_cached(arch: str, tag: str) -> bool:
+    """Whether open_clip's download of (arch, tag) is already in the local cache."""
+    import open_clip
+
+    cfg = open_clip.pretrained.get_pretrained_cfg(arch, tag)
+    repo = (cfg.get("hf_hub") or "").rstrip("/")
+    if not repo:
+        url = cfg.get("url", "")
+        return bool(url) and (Path("~/.cache/clip").expanduser() / os.path.basename(url)).exists()
+    try:
+        from huggingface_hub import try_to_load_from_cache
+
+        for name in ("open_clip_model.safetensors", "open_clip_pytorch_model.bin"):
+            hit = try_to_load_from_cache(repo, name)
+            if isinstance(hit, str):
+                return True
+    except ImportError:
+        pass
+    return False
+
+
+def _hub_reachable(timeout: float = 5.0) -> bool:
+    """A quick TCP check of the hub endpoint, so an offline run stops at once instead of retrying."""
+    import socket
+    from urllib.parse import urlparse
+
+    if os.environ.get("HF_HUB_OFFLINE", "0") not in ("0", "", "false", "False"):
+        return False
+    try:
+        from huggingface_hub import constants
+
+        endpoint = urlparse(constants.ENDPOINT)
+    except ImportError:
+        return True
+    host, port = endpoint.hostname, endpoint.port or (443 if endpoint.scheme == "https" else 80)
+    try:
+        socket.create_connection((host, port), timeout=timeout).close()
+        return True
+    except OSError:
+        return False
+
+
+def read_checkpoint(path: Path) -> dict:
+    """A state dict from a checkpoint file, never unpickling arbitrary objects.
+
+    ``.safetensors`` through safetensors; TorchScript archives (the original
+    OpenAI files) through ``torch.jit.load``; anything else through
+    ``torch.load(weights_only=True)``, which refuses pickled code.
+    """
+    from .mesh import check_input_file
+
+    path = check_input_file(path, extensions=None, what="CLIP checkpoint")
+    if path.suffix == ".safetensors":
+        from safetensors.torch import load_file
+
+        try:
+            return load_file(str(path))
+        except Exception as exc:
+            raise InputError(f"{path}: not a readable safetensors checkpoint ({exc})") from None
+    if _is_torchscript(path):
+        return torch.jit.load(str(path), map_location="cpu").state_dict()
+    try:
+        data = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise InputError(f"{path}: refused or unreadable CLIP checkpoint (only plain tensor state dicts "
+                         f"are loaded, nothing is unpickled): {first}") from None
+    if isinstance(data, dict) and isinstance(data.get("state_dict"), dict):
+        data = data["state_dict"]
+    if not isinstance(data, dict) or not all(isinstance(v, torch.Tensor) for v in data.values()):
+        raise InputError(f"{path}: not a CLIP state dict (expected a mapping of names to tensors)")
+    return {k.removeprefix("module."): v for k, v in data.items()}
+
+
+def _is_torchscript(path: Path) -> bool:
+    if not zipfile.is_zipfile(path):
+        return False
+    with zipfile.ZipFile(path) as archive:
+        return any("/code/" in name or name.startswith("code/") for name in archive.namelist())
+
+
+def _is_openai_layout(state: dict) -> bool:
+    return "input_resolution" in state or "context_length" in state
+
+
+def _model_from_checkpoint(arch: str, path: Path):
+    import open_clip
+
+    state = read_checkpoint(path)
+    openai = _is_openai_layout(state) or _is_torchscript(path)
+    for key in ("input_resolution", "context_length", "vocab_size"):
+        state.pop(key, None)
+    model = open_clip.create_model(arch, pretrained=None, force_quick_gelu=openai)
+    try:
+        model.load_state_dict(state, strict=True)
+    except RuntimeError as exc:
+        raise InputError(f"{path}: checkpoint does not match CLIP architecture {arch} "
+                         f"({str(exc).splitlines()[0]})") from None
+    return model
+
+
+def _model_from_bare_checkpoint(path: Path):
+    raise InputError(f"--clip {path}: name the architecture too, e.g. --clip ViT-B-32:{path}")

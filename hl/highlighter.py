@@ -1,0 +1,380 @@
+"""The optimisation: (mesh, text) -> probability field.
+
+:func:`highlight` is the one-shot function; :class:`Highlighter` holds the
+precomputed state (normalised mesh, rasteriser, view bank, anchors, text
+embedding) so that the loop does only the differentiable work: field at
+the anchors the sampled views see -> gather to pixels -> shade -> guidance
+loss -> Adam step.
+"""
+
+from __future__ import annotations
+
+import copy
+import logging
+import math
+import signal
+import threading
+import time
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from .anchors import build_anchors
+from .camera import ring_views
+from .checkpoint import CHECKPOINT_FILE, TrainingState, load_checkpoint, save_checkpoint
+from .config import HighlightConfig
+from .errors import InputError
+from .field import FieldMLP, HighlightField
+from .guidance import ClipGuidance, Guidance
+from .highlighted_mesh import HighlightedMesh
+from .mesh import Mesh, load_mesh, validate_mesh
+from .normalize import Normalizer
+from .raster import Rasterizer
+from .shading import Shader, anchor_values_to_pixels
+from .views import ViewBank, make_view
+
+log = logging.getLogger("hl")
+
+
+class Interrupted(KeyboardInterrupt):
+    """Raised after Ctrl-C / SIGTERM once the current iteration finished and state was saved.
+
+    Attributes
+    ----------
+    result : Highlight
+        The highlight so far.
+    checkpoint : Path or None
+        Where the resumable checkpoint was written (None without a run directory).
+    """
+
+    def __init__(self, result: "Highlight", checkpoint: Path | None):
+        super().__init__(f"interrupted at iteration {result.iterations_done}")
+        self.result, self.checkpoint = result, checkpoint
+
+
+@dataclass
+class Highlight:
+    """The result of a highlight run.
+
+    Attributes
+    ----------
+    mesh : HighlightedMesh
+        Input geometry (input vertex order) with ``p`` and the field.
+    config : HighlightConfig
+        Fully resolved (primary view filled in).
+    history : list of dict
+        Per iteration: ``iteration``, ``loss``, ``similarity``, ``seconds``.
+    snapshots : list of (int, (n,) float32)
+        Probabilities at all vertices at some iterations.
+    iterations_done : int
+    """
+
+    mesh: HighlightedMesh
+    config: HighlightConfig
+    history: list = field(default_factory=list)
+    snapshots: list = field(default_factory=list)
+    iterations_done: int = 0
+
+    @property
+    def probabilities(self) -> np.ndarray:
+        """(n,) float32 in [0, 1], one per input vertex."""
+        return self.mesh.p
+
+    @property
+    def field(self) -> HighlightField:
+        return self.mesh.field
+
+    @property
+    def mask(self) -> np.ndarray:
+        """(n,) bool, ``p >= config.threshold``."""
+        return self.mesh.p >= self.config.threshold
+
+
+def resolve_device(name: str) -> torch.device:
+    """'auto' -> CUDA when available, else CPU; validates explicit names."""
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    try:
+        device = torch.device(name)
+    except RuntimeError:
+        raise InputError(f"unknown device '{name}' (use auto, cpu, cuda or cuda:N)") from None
+    if device.type == "cuda" and not torch.cuda.is_available():
+        raise InputError(f"device '{name}' requested but CUDA is not available here")
+    if device.type not in ("cpu", "cuda"):
+        raise InputError(f"unsupported device '{name}' (use auto, cpu, cuda or cuda:N)")
+    return device
+
+
+def _as_mesh(mesh) -> Mesh:
+    if isinstance(mesh, Mesh):
+        return mesh
+    if isinstance(mesh, HighlightedMesh):
+        return validate_mesh(mesh.V, mesh.F)
+    if isinstance(mesh, (str, Path)):
+        return load_mesh(mesh)
+    V, F = mesh
+    return validate_mesh(V, F)
+
+
+class Highlighter:
+    """Precomputed state for optimising one mesh against one guidance.
+
+    Parameters
+    ----------
+    mesh : Mesh, HighlightedMesh, path or (V, F)
+    config : HighlightConfig
+        Validated here; ``config.views.primary_view`` is filled in by
+        :meth:`primary_view` when None.
+    guidance : Guidance, optional
+        Default: :class:`ClipGuidance` with ``config.clip`` and the prompt.
+    progress : bool
+        Progress bars.
+    """
+
+    def __init__(self, mesh, config: HighlightConfig, guidance: Guidance | None = None, progress: bool = True):
+        self.config = copy.deepcopy(config).validate()
+        self.mesh = _as_mesh(mesh)
+        self.progress = progress
+        self.device = resolve_device(self.config.device)
+        self.normalizer = Normalizer.fit(self.mesh.V, self.config.up)
+        self.V_unit = self.normalizer.to_unit(self.mesh.V)
+        if guidance is None:
+            from .clip_model import load_clip
+
+            clip = load_clip(self.config.clip, self.device)
+            self.config.clip = clip.name
+            guidance = ClipGuidance(clip, self.config.prompt, self.config.augment)
+        self.guidance = guidance
+        render = self.config.render
+        self.rasterizer = Rasterizer(self.V_unit, self.mesh.F, render.backend, render.ambient, render.diffuse)
+        self.shader = Shader(render, self.device)
+        self.F_device = torch.as_tensor(self.mesh.F, device=self.device)
+        self.guidance.prepare(self.shader, self.F_device)
+        self.anchors = build_anchors(self.V_unit, self.mesh.F, self.config.optim.field_budget)
+        self.anchor_points = torch.as_tensor(self.anchors.points, device=self.device)
+        self.bank: ViewBank | None = None
+
+    # -- primary view -------------------------------------------------------------------------
+
+    def primary_view(self) -> tuple[float, float]:
+        """The configured primary view, or the ring view the guidance scores highest."""
+        views = self.config.views
+        if views.primary_view is not None:
+            return tuple(views.primary_view)
+        ring = ring_views(views.ring_views, views.ring_elevation)
+        rendered = [make_view(self.rasterizer, self.anchors, a, self.config.render, self.device) for a in ring]
+        with torch.no_grad():
+            gray = [torch.zeros(len(v.pixels), device=self.device) for v in rendered]
+            scores = self.guidance.score_views(self.shader.compose(gray, rendered))
+        best = (0.0, 0.0) if scores is None else tuple(float(x) for x in ring[int(np.argmax(scores))])
+        if scores is not None:
+            log.info("primary view: azimuth %.0f deg, elevation %.0f deg (best of %d ring views)",
+                     math.degrees(best[0]), math.degrees(best[1]), len(ring))
+        views.primary_view = best
+        return best
+
+    # -- one iteration ------------------------------------------------------------------------
+
+    def render_field(self, mlp: FieldMLP, views, exact: bool = False) -> torch.Tensor:
+        """Images (B, 3, R, R) of the field on ``views``.
+
+        ``exact=True`` evaluates the field at every anchor (the official
+        code's every-vertex evaluation when anchors are vertices).
+        """
+        if exact:
+            union = torch.arange(len(self.anchor_points), device=self.device)
+        else:
+            union = torch.unique(torch.cat([v.anchors for v in views]))
+        values = mlp(self.anchor_points[union])
+        pixel_p = anchor_values_to_pixels(views, values, union, len(self.anchor_points))
+        return self.shader.compose(pixel_p, views)
+
+    def build_bank(self) -> ViewBank:
+        if self.bank is None:
+            primary = self.primary_view()
+            self.bank = ViewBank(self.rasterizer, self.anchors, primary, self.config.views, self.config.render,
+                                 self.config.optim.seed, self.device, progress=self.progress)
+        return self.bank
+
+    def new_state(self):
+        """Freshly initialised (mlp, optimizer, generator), seeded by ``config.optim.seed``."""
+        seed = self.config.optim.seed
+        torch.manual_seed(seed)
+        mlp = FieldMLP(self.config.field.width, self.config.field.depth).to(self.device)
+        optimizer = torch.optim.Adam(mlp.parameters(), lr=self.config.optim.lr)
+        generator = torch.Generator().manual_seed(seed)
+        return mlp, optimizer, generator
+
+    def step(self, mlp, optimizer, generator, exact: bool = False) -> tuple[float, float]:
+        """One optimisation iteration; returns (loss, similarity)."""
+        views = self.bank.draw(generator)
+        images = self.render_field(mlp, views, exact=exact)
+        loss, similarity = self.guidance.loss(images, views, generator)
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        optimizer.step()
+        return float(loss.detach()), similarity
+
+    # -- the loop ------------------------------------------------------------------------------
+
+    def run(self, run_dir: str | Path | None = None, resume: bool = False) -> Highlight:
+        """Optimise for ``config.optim.iterations``; checkpoint into ``run_dir`` when given.
+
+        Raises
+        ------
+        Interrupted
+            On Ctrl-C / SIGTERM, after the current iteration, with the state saved.
+        """
+        run_dir = Path(run_dir) if run_dir is not None else None
+        optim = self.config.optim
+        self.build_bank()
+        mlp, optimizer, generator = self.new_state()
+        state = TrainingState(0, [], [])
+        checkpoint = run_dir / CHECKPOINT_FILE if run_dir is not None else None
+        if resume:
+            state = load_checkpoint(checkpoint, mlp, optimizer, generator)
+            log.info("resuming at iteration %d of %d", state.iteration, optim.iterations)
+        snapshot_every = optim.snapshot_every or max(1, optim.iterations // 6)
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=optim.iterations, initial=state.iteration, desc="highlight", unit="it",
+                   disable=not self.progress, dynamic_ncols=True)
+        mlp.train()
+        with _stop_on_signal() as stop:
+            while state.iteration < optim.iterations:
+                if state.iteration % snapshot_every == 0 and not any(it == state.iteration for it, _ in state.snapshots):
+                    state.snapshots.append((state.iteration, self._vertex_values(mlp)))
+                start = time.perf_counter()
+                loss, similarity = self.step(mlp, optimizer, generator, exact=optim.field_budget is None)
+                state.iteration += 1
+                state.history.append({"iteration": state.iteration, "loss": loss, "similarity": similarity,
+                                      "seconds": time.perf_counter() - start})
+                bar.update(1)
+                bar.set_postfix(loss=f"{loss:.4f}", refresh=False)
+                if checkpoint is not None and optim.checkpoint_every and state.iteration % optim.checkpoint_every == 0:
+                    save_checkpoint(checkpoint, mlp, optimizer, generator, state)
+                if stop.is_set():
+                    break
+        bar.close()
+        if checkpoint is not None:
+            save_checkpoint(checkpoint, mlp, optimizer, generator, state)
+        result = self._result(mlp, state)
+        if state.iteration < optim.iterations:
+            raise Interrupted(result, checkpoint)
+        return result
+
+    def _vertex_values(self, mlp: FieldMLP) -> torch.Tensor:
+        with torch.no_grad():
+            values = [mlp(chunk) for chunk in torch.split(torch.as_tensor(self.V_unit, dtype=torch.float32,
+                                                                          device=self.device), 65536)]
+        return torch.cat(values).cpu()
+
+    def _result(self, mlp: FieldMLP, state: TrainingState) -> Highlight:
+        meta = {"object": self.config.object, "region": self.config.region, "prompt": self.config.prompt,
+                "guidance": self.guidance.name, "clip": self.config.clip if self.guidance.name == "clip" else None,
+                "iterations": state.iteration}
+        field = HighlightField(copy.deepcopy(mlp).eval(), self.normalizer, meta)
+        p = np.clip(field.query(self.mesh.V), 0.0, 1.0)
+        hm = HighlightedMesh(self.mesh.V, self.mesh.F, p, field)
+        snapshots = [(it, v.numpy().astype(np.float32)) for it, v in state.snapshots]
+        snapshots.append((state.iteration, p))
+        return Highlight(hm, self.config, state.history, snapshots, state.iteration)
+
+
+@contextmanager
+def _stop_on_signal():
+    """Turn the first SIGINT/SIGTERM into a flag checked after each iteration; a second one stops at once."""
+    stop = threading.Event()
+    if threading.current_thread() is not threading.main_thread():
+        yield stop
+        return
+
+    def handler(signum, frame):
+        if stop.is_set():
+            raise KeyboardInterrupt
+        stop.set()
+        log.warning("stopping after this iteration (press Ctrl-C again to abort now)")
+
+    previous = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield stop
+    finally:
+        for s, h in previous.items():
+            signal.signal(s, h)
+
+
+def highlight(mesh, object: str | None = None, region: str | None = None, config: HighlightConfig | None = None,
+              guidance: Guidance | None = None, run_dir: str | Path | None = None, progress: bool = True,
+              overwrite: bool = False) -> Highlight:
+    """Localise ``region`` on ``mesh`` of ``object``: the 3D Highlighter method.
+
+    Parameters
+    ----------
+    mesh : Mesh, HighlightedMesh, path, or (V, F)
+    object, region : str
+        Fill the prompt template ("A 3D render of a gray {object} with highlighted {region}").
+    config : HighlightConfig, optional
+        Default: the ``paper`` preset. ``object``/``region`` override its fields.
+    guidance : Guidance, optional
+        Default: CLIP with ``config.clip``. :class:`~hl.guidance.TargetGuidance` for calibration.
+    run_dir : path, optional
+        Write the run directory (outputs, renders, checkpoints) there.
+    progress : bool
+    overwrite : bool
+        Allow writing into a non-empty ``run_dir``.
+
+    Returns
+    -------
+    Highlight
+
+    Examples
+    --------
+    >>> result = hl.highlight("dog.obj", object="dog", region="hat")   # doctest: +SKIP
+    >>> result.probabilities.shape, result.mask.mean()                  # doctest: +SKIP
+    """
+    from .config import preset
+    from . import run_dir as runs
+
+    config = copy.deepcopy(config) if config is not None else preset("paper")
+    if object is not None:
+        config.object = object
+    if region is not None:
+        config.region = region
+    if guidance is not None:  # the prompt only matters to CLIP
+        config.object, config.region = config.object or "object", config.region or "region"
+    config.validate()
+    if run_dir is not None:
+        runs.prepare_run_dir(run_dir, overwrite=overwrite)
+    highlighter = Highlighter(mesh, config, guidance, progress)
+    highlighter.build_bank()  # fixes the primary view before the config is recorded
+    if run_dir is not None:
+        runs.write_run_start(run_dir, highlighter)
+    try:
+        result = highlighter.run(run_dir)
+    except Interrupted as stopped:
+        if run_dir is not None:
+            runs.write_run(run_dir, stopped.result, highlighter, complete=False)
+        raise
+    if run_dir is not None:
+        runs.write_run(run_dir, result, highlighter, complete=True)
+    return result
+
+
+def resume(run_dir: str | Path, progress: bool = True, iterations: int | None = None) -> Highlight:
+    """Continue an interrupted run in ``run_dir`` from its checkpoint (same mesh, config and seed)."""
+    from . import run_dir as runs
+
+    config, mesh_path = runs.read_run_start(run_dir)
+    if iterations is not None:
+        config.optim.iterations = iterations
+    highlighter = Highlighter(mesh_path, config, None, progress)
+    try:
+        result = highlighter.run(run_dir, resume=True)
+    except Interrupted as stopped:
+        runs.write_run(run_dir, stopped.result, highlighter, complete=False)
+        raise
+    runs.write_run(run_dir, result, highlighter, complete=True)
+    return result

@@ -1,0 +1,180 @@
+"""Run directories: everything a highlight run writes, and reading it back.
+
+::
+
+    RUN_DIR/
+      probabilities.npy        float32 (n,), input vertex order, in [0, 1]
+      highlight.ply            input geometry, vertex colours (p >= threshold), float property "highlight" = p
+      field.safetensors        the field's weights ...
+      field.json               ... its normaliser, prompt and classes (load with HighlightField.load)
+      renders/final.png        views of the final highlight
+      renders/progress.png     the highlight at several iterations
+      loss.png                 CLIP similarity (or target loss) over iterations
+      log.csv                  one row per iteration
+      config.json              the fully resolved HighlightConfig
+      run.json                 input mesh (path, sha256), status, iterations done
+      checkpoint.safetensors   resumable optimisation state
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import io
+import json
+import math
+import os
+from pathlib import Path
+
+import numpy as np
+
+from .atomic import write_text_atomic
+from .config import HighlightConfig, config_from_dict, config_to_dict
+from .errors import InputError
+from .field import HighlightField
+from .highlighted_mesh import GRAY, HIGHLIGHT, HighlightedMesh, highlight_colors, write_mesh, PLY_PROPERTY
+from .mesh import load_mesh
+from .probabilities import load_probabilities, save_probabilities
+from .render import render_views, save_figure, save_png, tile
+
+RUN_FILES = ("probabilities.npy", "highlight.ply", "field.safetensors", "field.json", "config.json", "run.json")
+
+
+def prepare_run_dir(run_dir: str | os.PathLike, overwrite: bool = False) -> Path:
+    """Create ``run_dir``; refuse a non-empty one unless ``overwrite``."""
+    run_dir = Path(run_dir)
+    if run_dir.exists() and not run_dir.is_dir():
+        raise InputError(f"{run_dir}: exists and is not a directory")
+    if run_dir.is_dir() and any(run_dir.iterdir()) and not overwrite:
+        raise InputError(f"{run_dir}: run directory is not empty (pass --overwrite to replace it, "
+                         f"or --resume {run_dir} to continue it)")
+    parent = run_dir.resolve().parent
+    if not parent.is_dir():
+        raise InputError(f"{parent}: output folder does not exist")
+    if not os.access(parent, os.W_OK):
+        raise InputError(f"{parent}: output folder is not writable")
+    run_dir.mkdir(exist_ok=True)
+    return run_dir
+
+
+def _sha256(path: Path) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def write_run_start(run_dir: str | os.PathLike, highlighter) -> None:
+    """Record the resolved config and the input mesh before optimising (what ``--resume`` needs)."""
+    run_dir = Path(run_dir)
+    write_text_atomic(run_dir / "config.json", json.dumps(config_to_dict(highlighter.config), indent=2))
+    source = highlighter.mesh.source
+    record = {"mesh": str(Path(source).resolve()) if source else None,
+              "mesh_sha256": _sha256(Path(source)) if source else None,
+              "n_vertices": highlighter.mesh.n_vertices, "n_faces": highlighter.mesh.n_faces,
+              "status": "running", "iterations_done": 0}
+    write_text_atomic(run_dir / "run.json", json.dumps(record, indent=2))
+
+
+def read_run_start(run_dir: str | os.PathLike) -> tuple[HighlightConfig, Path]:
+    """(config, mesh path) of a run, checking that the mesh file is unchanged."""
+    run_dir = Path(run_dir)
+    for name in ("config.json", "run.json"):
+        if not (run_dir / name).is_file():
+            raise InputError(f"{run_dir}: not a highlight run directory (no {name})")
+    try:
+        config = config_from_dict(json.loads((run_dir / "config.json").read_text()))
+        record = json.loads((run_dir / "run.json").read_text())
+    except json.JSONDecodeError as exc:
+        raise InputError(f"{run_dir}: damaged run record ({exc})") from None
+    if not isinstance(record, dict) or not isinstance(record.get("mesh"), str):
+        raise InputError(f"{run_dir}: this run was not made from a mesh file and cannot be resumed")
+    mesh = Path(record["mesh"])
+    if not mesh.is_file():
+        raise InputError(f"{run_dir}: its input mesh {mesh} is gone")
+    if _sha256(mesh) != record.get("mesh_sha256"):
+        raise InputError(f"{run_dir}: its input mesh {mesh} changed since the run started")
+    return config, mesh
+
+
+def write_run(run_dir: str | os.PathLike, result, highlighter, complete: bool = True) -> None:
+    """Write every output of ``result`` (a :class:`~hl.highlighter.Highlight`) into ``run_dir``."""
+    run_dir = Path(run_dir)
+    (run_dir / "renders").mkdir(exist_ok=True)
+    hm = result.mesh
+    save_probabilities(run_dir / "probabilities.npy", hm.p)
+    write_mesh(run_dir / "highlight.ply", hm.V, hm.F, vertex_colors=highlight_colors(hm.p, result.config.threshold),
+               vertex_attributes={PLY_PROPERTY: hm.p})
+    hm.field.save(run_dir)
+    _write_log(run_dir / "log.csv", result.history)
+    _write_figures(run_dir, result, highlighter)
+    record = json.loads((run_dir / "run.json").read_text())
+    record.update(status="complete" if complete else "interrupted", iterations_done=result.iterations_done)
+    write_text_atomic(run_dir / "run.json", json.dumps(record, indent=2))
+
+
+def _write_log(path: Path, history: list) -> None:
+    buffer = io.StringIO()
+    writer = csv.DictWriter(buffer, fieldnames=["iteration", "loss", "similarity", "seconds"])
+    writer.writeheader()
+    writer.writerows(history)
+    write_text_atomic(path, buffer.getvalue())
+
+
+def _blend(p: np.ndarray) -> np.ndarray:
+    return GRAY + np.asarray(p, np.float64)[:, None] * (HIGHLIGHT - GRAY)
+
+
+def _write_figures(run_dir: Path, result, highlighter) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    V, F = result.mesh.V, result.mesh.F
+    azim, elev = result.config.views.primary_view or (0.0, 0.0)
+    views = np.array([[azim + k * math.pi / 3, elev + math.radians(15)] for k in range(6)])
+    images = render_views(V, F, highlight_colors(result.mesh.p, result.config.threshold), views=views,
+                          resolution=320, rasterizer=highlighter.rasterizer)
+    save_png(run_dir / "renders" / "final.png", tile(images, 3))
+
+    snapshots = result.snapshots[-7:] if len(result.snapshots) > 7 else result.snapshots
+    fig, axes = plt.subplots(1, len(snapshots), figsize=(2.6 * len(snapshots), 2.9), squeeze=False)
+    for ax, (iteration, p) in zip(axes[0], snapshots):
+        image = render_views(V, F, _blend(p), views=[(azim, elev)], resolution=256,
+                             rasterizer=highlighter.rasterizer)[0]
+        ax.imshow(image)
+        ax.set_title(f"iteration {iteration}", fontsize=10)
+        ax.axis("off")
+    fig.suptitle(f"{result.config.prompt}", fontsize=10)
+    save_figure(run_dir / "renders" / "progress.png", fig)
+
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    if result.history:
+        it = np.array([h["iteration"] for h in result.history])
+        sim = np.array([h["similarity"] for h in result.history])
+        ax.plot(it, sim, lw=0.6, alpha=0.5, label="per iteration")
+        window = max(1, len(sim) // 50)
+        if window > 1:
+            smooth = np.convolve(sim, np.ones(window) / window, mode="valid")
+            ax.plot(it[window - 1:], smooth, lw=1.5, label=f"mean of {window}")
+        ax.legend(loc="lower right", fontsize=8)
+    ax.set_xlabel("iteration")
+    ax.set_ylabel("CLIP similarity" if highlighter.guidance.name == "clip" else "- image loss")
+    ax.set_title(result.config.prompt, fontsize=9)
+    ax.grid(alpha=0.3)
+    save_figure(run_dir / "loss.png", fig)
+
+
+def load_run(run_dir: str | os.PathLike) -> HighlightedMesh:
+    """The highlighted mesh of a run: geometry (input order), probabilities and field."""
+    run_dir = Path(run_dir)
+    if not run_dir.is_dir():
+        raise InputError(f"{run_dir}: no such run directory")
+    for name in ("probabilities.npy", "highlight.ply", "field.json", "field.safetensors"):
+        if not (run_dir / name).is_file():
+            raise InputError(f"{run_dir}: not a finished highlight run (no {name})")
+    mesh = load_mesh(run_dir / "highlight.ply")
+    p = load_probabilities(run_dir / "probabilities.npy", mesh.n_vertices)
+    return HighlightedMesh(mesh.V, mesh.F, p, HighlightField.load(run_dir))

@@ -1,0 +1,102 @@
+"""The bank of pre-rasterised views the optimisation draws from.
+
+Geometry never changes, so ``bank_size`` views sampled around the primary
+view are rasterised once, each into the pixel -> anchor gather it needs.
+Each iteration draws ``n_views`` of them; a bank size of 0 rasterises
+fresh views every iteration instead (slower, same distribution).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from .anchors import Anchors
+from .camera import camera_from_view, sample_views
+from .config import RenderConfig, ViewConfig
+from .raster import GBuffer, Rasterizer
+
+
+@dataclass
+class View:
+    """One rasterised view, as tensors on the optimisation device.
+
+    Attributes
+    ----------
+    angles : (2,) float64, azimuth and elevation
+    pixels : (k,) int64, covered pixels (row-major, at the raster resolution)
+    shade : (k,) float32
+    anchors : (u,) int64, anchors this view reads (sorted, unique)
+    local : (k, A) int64, per pixel, positions into ``anchors``
+    weight : (k, A) float32
+    fid : (k,) int64 and bary : (k, 3) float32, for rendering per-vertex values exactly
+    """
+
+    angles: np.ndarray
+    pixels: torch.Tensor
+    shade: torch.Tensor
+    anchors: torch.Tensor
+    local: torch.Tensor
+    weight: torch.Tensor
+    fid: torch.Tensor
+    bary: torch.Tensor
+
+
+def make_view(rasterizer: Rasterizer, anchors: Anchors, angles, render: RenderConfig,
+              device: torch.device) -> View:
+    """Rasterise one view and precompute its anchor gather."""
+    camera = camera_from_view(float(angles[0]), float(angles[1]), render.radius, render.fov)
+    g: GBuffer = rasterizer(camera, render.resolution * render.supersample)
+    index, weight = anchors.pixel_weights(rasterizer.F, g.fid, g.bary, g.points)
+    used, local = np.unique(index, return_inverse=True)
+    local = local.reshape(index.shape)
+
+    def t(a, dtype):
+        return torch.as_tensor(np.ascontiguousarray(a), dtype=dtype, device=device)
+
+    return View(np.asarray(angles, np.float64), t(g.pixels, torch.int64), t(g.shade, torch.float32),
+                t(used, torch.int64), t(local, torch.int64), t(weight, torch.float32),
+                t(g.fid, torch.int64), t(g.bary, torch.float32))
+
+
+class ViewBank:
+    """Views sampled around the primary view, rasterised once.
+
+    Parameters
+    ----------
+    rasterizer : Rasterizer
+    anchors : Anchors
+    primary : (azimuth, elevation)
+    views, render : ViewConfig, RenderConfig
+    seed : int
+        Seeds the bank's view angles.
+    device : torch.device
+    progress : bool
+        Show a progress bar while rasterising.
+    """
+
+    def __init__(self, rasterizer: Rasterizer, anchors: Anchors, primary, views: ViewConfig,
+                 render: RenderConfig, seed: int, device: torch.device, progress: bool = False):
+        self.rasterizer, self.anchors, self.primary = rasterizer, anchors, tuple(primary)
+        self.config, self.render, self.device = views, render, device
+        self.views: list[View] = []
+        if views.bank_size:
+            angles = sample_views(views.bank_size, self.primary, views.azim_std, views.elev_std,
+                                  np.random.default_rng(seed))
+            from tqdm.auto import tqdm
+
+            for a in tqdm(angles, desc="rasterising views", disable=not progress, leave=False):
+                self.views.append(make_view(rasterizer, anchors, a, render, device))
+
+    def draw(self, generator: torch.Generator) -> list[View]:
+        """``n_views`` views for one iteration (bank entries, or fresh ones when the bank is empty)."""
+        n = self.config.n_views
+        if self.views:
+            picks = torch.randint(len(self.views), (n,), generator=generator).tolist()
+            return [self.views[i] for i in picks]
+        azim = torch.randn(n, generator=generator, dtype=torch.float64) * self.config.azim_std + self.primary[0]
+        elev = torch.randn(n, generator=generator, dtype=torch.float64) * self.config.elev_std + self.primary[1]
+        return [make_view(self.rasterizer, self.anchors, (a, e), self.render, self.device)
+                for a, e in zip(azim.tolist(), elev.tolist())]
