@@ -197,6 +197,8 @@ def parse(argv: Sequence[str]) -> tuple[list[Step], argparse.Namespace] | None:
         parse_op(first)
         rest = segments[1:]
     for seg in rest:
+        if seg[0].startswith("-"):
+            raise InputError(f"'{SEPARATOR}' must be followed by an operation name, got '{seg[0]}'")
         parse_op(seg)
     merged = _merge(common_parts)
     if merged.pipeline is not None:

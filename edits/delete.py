@@ -35,7 +35,7 @@ def delete(hm: "HighlightedMesh", *, threshold: float = 0.5) -> "HighlightedMesh
     """
     region = region_mask(hm.p, threshold)
     keep = ~region[hm.F].any(axis=1)
-    out, _ = keep_faces(hm, keep, "delete (the region touches every face)")
+    out, _ = keep_faces(hm, keep, f"delete: every face touches the region (p >= {threshold:g}); nothing would remain")
     log.info("delete: removed %d of %d faces and %d of %d vertices", int((~keep).sum()), len(hm.F),
              len(hm.V) - len(out.V), len(hm.V))
     return out

@@ -32,7 +32,8 @@ def select(hm: "HighlightedMesh", *, threshold: float = 0.5) -> "HighlightedMesh
     """
     region = region_mask(hm.p, threshold)
     keep = region[hm.F].all(axis=1)
-    out, _ = keep_faces(hm, keep, f"select (no face has all three vertices with p >= {threshold:g})")
+    out, _ = keep_faces(hm, keep, f"select: no face has all three vertices in the region (p >= {threshold:g}); "
+                                 "nothing would remain")
     log.info("select: kept %d of %d faces and %d of %d vertices", int(keep.sum()), len(hm.F),
              len(out.V), len(hm.V))
     return out

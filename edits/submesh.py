@@ -12,7 +12,8 @@ if TYPE_CHECKING:
     from hl.highlighted_mesh import HighlightedMesh
 
 
-def keep_faces(hm: "HighlightedMesh", keep: np.ndarray, what: str = "edit") -> tuple["HighlightedMesh", np.ndarray]:
+def keep_faces(hm: "HighlightedMesh", keep: np.ndarray,
+               empty_message: str = "no faces would remain") -> tuple["HighlightedMesh", np.ndarray]:
     """The faces ``keep`` of ``hm``, with unreferenced vertices dropped.
 
     Surviving vertices keep their relative order and their p; the field is
@@ -23,8 +24,8 @@ def keep_faces(hm: "HighlightedMesh", keep: np.ndarray, what: str = "edit") -> t
     hm : HighlightedMesh
     keep : (m,) bool
         Faces to keep.
-    what : str
-        Named in the error when nothing would remain.
+    empty_message : str
+        The :class:`InputError` message when no face is kept.
 
     Returns
     -------
@@ -34,7 +35,7 @@ def keep_faces(hm: "HighlightedMesh", keep: np.ndarray, what: str = "edit") -> t
     """
     keep = np.asarray(keep, dtype=bool)
     if not np.any(keep):
-        raise InputError(f"{what} would leave no faces")
+        raise InputError(empty_message)
     F = hm.F[keep]
     used = np.zeros(len(hm.V), dtype=bool)
     used[F.ravel()] = True
