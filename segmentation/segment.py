@@ -242,5 +242,5 @@ def segment(V, F, probabilities, names=None, smoothness: float = SMOOTHNESS, non
                        smoothness=float(smoothness), energy_before=before, energy_after=result.energy_after,
                        energy_final=final, cycles=result.cycles, moves=result.moves, seconds=result.seconds,
                        min_part=float(min_part), graph=graph)
-    log.info("%s", seg.summary())
+    log.debug("%s", seg.summary())
     return seg
