@@ -65,7 +65,7 @@ class ViewConfig:
     """Views on the 360-degree ring scored by CLIP to pick the primary view."""
     ring_elevation: float = 0.0
     """Elevation of that ring, radians."""
-    bank_size: int = 384
+    bank_size: int = 256
     """Views rasterised once and drawn from each iteration (0 = rasterise fresh views every iteration)."""
 
 

@@ -346,11 +346,12 @@ def highlight(mesh, object: str | None = None, region: str | None = None, config
     if guidance is not None:  # the prompt only matters to CLIP
         config.object, config.region = config.object or "object", config.region or "region"
     config.validate()
-    if run_dir is not None:
-        runs.prepare_run_dir(run_dir, overwrite=overwrite)
+    if run_dir is not None:  # check now, create only once mesh and CLIP loaded: bad input writes nothing
+        runs.prepare_run_dir(run_dir, overwrite=overwrite, create=False)
     highlighter = Highlighter(mesh, config, guidance, progress)
     highlighter.build_bank()  # fixes the primary view before the config is recorded
     if run_dir is not None:
+        runs.prepare_run_dir(run_dir, overwrite=overwrite)
         runs.write_run_start(run_dir, highlighter)
     try:
         result = highlighter.run(run_dir)

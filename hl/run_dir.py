@@ -40,8 +40,8 @@ from .render import render_views, save_figure, save_png, tile
 RUN_FILES = ("probabilities.npy", "highlight.ply", "field.safetensors", "field.json", "config.json", "run.json")
 
 
-def prepare_run_dir(run_dir: str | os.PathLike, overwrite: bool = False) -> Path:
-    """Create ``run_dir``; refuse a non-empty one unless ``overwrite``."""
+def prepare_run_dir(run_dir: str | os.PathLike, overwrite: bool = False, create: bool = True) -> Path:
+    """Check (and with ``create``, make) ``run_dir``; refuse a non-empty one unless ``overwrite``."""
     run_dir = Path(run_dir)
     if run_dir.exists() and not run_dir.is_dir():
         raise InputError(f"{run_dir}: exists and is not a directory")
@@ -53,7 +53,8 @@ def prepare_run_dir(run_dir: str | os.PathLike, overwrite: bool = False) -> Path
         raise InputError(f"{parent}: output folder does not exist")
     if not os.access(parent, os.W_OK):
         raise InputError(f"{parent}: output folder is not writable")
-    run_dir.mkdir(exist_ok=True)
+    if create:
+        run_dir.mkdir(exist_ok=True)
     return run_dir
 
 

@@ -28,9 +28,10 @@ class Shader:
         """Images (B, 3, R, R) float32 in [0, 1] from per-view pixel probabilities (k_b,)."""
         images = []
         for p, view in zip(pixel_p, views):
-            color = view.shade[:, None] * (self.base + p[:, None] * (self.highlight - self.base))
-            image = self.background[:, None].expand(3, self.size * self.size).clone()
-            image[:, view.pixels] = color.T.to(image.dtype)
+            base, highlight = self.base.to(p.dtype), self.highlight.to(p.dtype)
+            color = view.shade[:, None].to(p.dtype) * (base + p[:, None] * (highlight - base))
+            image = self.background.to(p.dtype)[:, None].expand(3, self.size * self.size).clone()
+            image[:, view.pixels] = color.T
             images.append(image.reshape(3, self.size, self.size))
         batch = torch.stack(images)
         if self.render.supersample > 1:
@@ -57,4 +58,8 @@ def anchor_values_to_pixels(views: list[View], values: torch.Tensor, union: torc
 
 def vertex_values_to_pixels(views: list[View], values: torch.Tensor, F: torch.Tensor) -> list[torch.Tensor]:
     """Per-view pixel values from per-vertex ``values`` (n,), interpolated exactly with barycentrics."""
-    return [(values[F[v.fid]] * v.bary).sum(dim=1) for v in views]
+    out = []
+    for v in views:
+        ids, bary = v.vertex_weights(F)
+        out.append((values[ids] * bary).sum(dim=1))
+    return out

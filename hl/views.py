@@ -26,12 +26,15 @@ class View:
     Attributes
     ----------
     angles : (2,) float64, azimuth and elevation
-    pixels : (k,) int64, covered pixels (row-major, at the raster resolution)
+    pixels : (k,) int32, covered pixels (row-major, at the raster resolution)
     shade : (k,) float32
     anchors : (u,) int64, anchors this view reads (sorted, unique)
-    local : (k, A) int64, per pixel, positions into ``anchors``
+    local : (k, A) int32, per pixel, positions into ``anchors``
     weight : (k, A) float32
-    fid : (k,) int64 and bary : (k, 3) float32, for rendering per-vertex values exactly
+    fid : (k,) int32 and bary : (k, 3) float32, or None
+        Kept for rendering per-vertex values exactly when the anchors are
+        not the vertices (otherwise ``anchors[local]`` and ``weight`` are
+        already the face's vertices and barycentrics).
     """
 
     angles: np.ndarray
@@ -40,8 +43,14 @@ class View:
     anchors: torch.Tensor
     local: torch.Tensor
     weight: torch.Tensor
-    fid: torch.Tensor
-    bary: torch.Tensor
+    fid: torch.Tensor | None
+    bary: torch.Tensor | None
+
+    def vertex_weights(self, F: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Per pixel, the seen face's vertex ids (k, 3) int64 and barycentrics (k, 3) float32."""
+        if self.fid is None:
+            return self.anchors[self.local], self.weight
+        return F[self.fid], self.bary
 
 
 def make_view(rasterizer: Rasterizer, anchors: Anchors, angles, render: RenderConfig,
@@ -56,9 +65,10 @@ def make_view(rasterizer: Rasterizer, anchors: Anchors, angles, render: RenderCo
     def t(a, dtype):
         return torch.as_tensor(np.ascontiguousarray(a), dtype=dtype, device=device)
 
-    return View(np.asarray(angles, np.float64), t(g.pixels, torch.int64), t(g.shade, torch.float32),
-                t(used, torch.int64), t(local, torch.int64), t(weight, torch.float32),
-                t(g.fid, torch.int64), t(g.bary, torch.float32))
+    exact = anchors.exact
+    return View(np.asarray(angles, np.float64), t(g.pixels, torch.int32), t(g.shade, torch.float32),
+                t(used, torch.int64), t(local, torch.int32), t(weight, torch.float32),
+                None if exact else t(g.fid, torch.int32), None if exact else t(g.bary, torch.float32))
 
 
 class ViewBank:
