@@ -73,6 +73,9 @@ def _add_common(parser: argparse.ArgumentParser) -> list[str]:
     src.add_argument("--probabilities", metavar="FILE.npy", help="p per vertex of MESH")
     src.add_argument("--object", metavar="NAME", help="object name for the highlighter (with --prompt)")
     src.add_argument("--prompt", metavar="REGION", help="region to highlight (with --object)")
+    src.add_argument("--save-run", metavar="RUN_DIR",
+                     help="with --object/--prompt: also write the highlight's run directory "
+                          "(reuse it later with --run, no re-optimising)")
     _add_highlight_options(parser)
     return [a.dest for a in parser._actions if a.dest not in before]
 
@@ -235,7 +238,6 @@ def _merge(parts: list[tuple[argparse.Namespace, dict]]) -> argparse.Namespace:
 
 # ---------------------------------------------------------------- inputs and outputs
 
-_HIGHLIGHT_SOURCE = ("object", "prompt")
 _SOURCES = ("run", "from_file", "probabilities")
 
 
@@ -260,7 +262,7 @@ def _check_sources(ns: argparse.Namespace) -> str:
                          f"or --object NAME --prompt REGION{hint}")
     source = given[0]
     if source != "object":
-        stray = sorted(d for d in ns._given if d not in _HIGHLIGHT_SOURCE and d in _highlight_dests())
+        stray = sorted(d for d in ns._given if d == "save_run" or d in _highlight_dests())
         if stray:
             raise InputError(f"{', '.join('--' + s.replace('_', '-') for s in stray)}: highlighter options "
                              "only apply with --object/--prompt")
@@ -352,7 +354,10 @@ def load_region(ns: argparse.Namespace, source: str):
 
     config = config_from_args(ns, object=ns.object, region=ns.prompt)
     log.info("highlighting '%s' on the %s (%s)", ns.prompt, ns.object, ns.mesh)
-    result = hl.highlight(load_mesh(ns.mesh), object=ns.object, region=ns.prompt, config=config)
+    result = hl.highlight(load_mesh(ns.mesh), object=ns.object, region=ns.prompt, config=config,
+                          run_dir=ns.save_run, progress=not getattr(ns, "no_progress", False))
+    if ns.save_run is not None:
+        log.info("highlight run written to %s (reuse: --run %s)", ns.save_run, ns.save_run)
     return result.mesh
 
 
@@ -378,7 +383,7 @@ def run(steps: list[Step], ns: argparse.Namespace) -> list[Path]:
             raise TypeError(f"operation '{step.plugin.name}' returned {type(result).__name__}, "
                             "expected a HighlightedMesh")
         hm = result
-        print(f"{PROG}: step {i}/{len(steps)} {' '.join(shlex.quote(t) for t in step.tokens)}: "
+        print(f"{PROG}: step {i}/{len(steps)} {step.plugin.name}: "
               f"{n_v} -> {len(hm.V)} vertices, {n_f} -> {len(hm.F)} faces, "
               f"{int(hm.mask.sum())} in the region", file=sys.stderr)
     if out.suffix.lower() == ".stl":
