@@ -321,6 +321,19 @@ def _check_output(ns: argparse.Namespace, steps: list[Step]) -> Path:
     return out
 
 
+def _check_inputs_exist(ns: argparse.Namespace) -> None:
+    """Fail on a missing input now, not after minutes of optimisation."""
+    from hl.mesh import check_input_file
+
+    for value in (ns.mesh, ns.from_file):
+        if value is not None:
+            check_input_file(value)
+    if ns.probabilities is not None:
+        check_input_file(ns.probabilities, extensions=(".npy",), what="probabilities")
+    if ns.run is not None and not Path(ns.run).is_dir():
+        raise InputError(f"{ns.run}: no such run directory")
+
+
 def _same_vertex_count(hm, mesh_path: str, what: str):
     from hl.mesh import load_mesh
 
@@ -353,8 +366,9 @@ def load_region(ns: argparse.Namespace, source: str):
     from hl.mesh import load_mesh
 
     config = config_from_args(ns, object=ns.object, region=ns.prompt)
+    mesh = load_mesh(ns.mesh)
     log.info("highlighting '%s' on the %s (%s)", ns.prompt, ns.object, ns.mesh)
-    result = hl.highlight(load_mesh(ns.mesh), object=ns.object, region=ns.prompt, config=config,
+    result = hl.highlight(mesh, object=ns.object, region=ns.prompt, config=config,
                           run_dir=ns.save_run, progress=not getattr(ns, "no_progress", False))
     if ns.save_run is not None:
         log.info("highlight run written to %s (reuse: --run %s)", ns.save_run, ns.save_run)
@@ -374,6 +388,7 @@ def run(steps: list[Step], ns: argparse.Namespace) -> list[Path]:
     from hl.highlighted_mesh import HighlightedMesh
 
     source = _check_sources(ns)
+    _check_inputs_exist(ns)
     out = _check_output(ns, steps)
     hm = load_region(ns, source)
     for i, step in enumerate(steps, 1):
@@ -393,6 +408,8 @@ def run(steps: list[Step], ns: argparse.Namespace) -> list[Path]:
     written = hm.save(out)
     if hm.field is None:
         log.info("no field rides with %s: later edits that create vertices will interpolate p", out)
+        if source == "object" and ns.save_run is None:
+            log.info("to reuse this highlight without re-optimising, add --save-run RUN_DIR")
     for path in written:
         print(path)
     return written

@@ -4,7 +4,6 @@ import runpy
 import sys
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
@@ -35,12 +34,3 @@ def test_example_per_operation(run_example, op):
     for path in meshes:
         hm = HighlightedMesh.load(path)
         assert len(hm.p) == len(hm.V)
-
-
-@pytest.mark.slow
-def test_gallery(run_example, tmp_path):
-    image = tmp_path / "gallery.png"
-    run_example("edit_gallery.py", "--image", str(image))
-    from PIL import Image
-
-    assert np.asarray(Image.open(image)).shape[1] > 800

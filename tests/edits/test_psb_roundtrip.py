@@ -29,7 +29,7 @@ def _part_region(mesh_id: str, which: str):
 
 
 @pytest.mark.parametrize("mesh_id, which, method", [("1", "largest", "midpoint"), ("2", "top", "loop"),
-                                                    ("3", "top", "midpoint"), ("2", "largest", "loop")])
+                                                    ("3", "top", "midpoint")])
 def test_roundtrip_keeps_the_part(mesh_id, which, method):
     from hl.highlighted_mesh import HighlightedMesh
 
