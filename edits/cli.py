@@ -92,7 +92,6 @@ class Step:
 
     plugin: EditPlugin
     options: argparse.Namespace
-    tokens: list[str]
 
 
 def _op_parser(plugin: EditPlugin) -> tuple[_Parser, list[str], list[str]]:
@@ -179,7 +178,7 @@ def parse(argv: Sequence[str]) -> tuple[list[Step], argparse.Namespace] | None:
         parser, own, common = _op_parser(plugin)
         ns = parser.parse_args(tokens[1:])
         op_ns = argparse.Namespace(**{d: getattr(ns, d) for d in own})
-        steps.append(Step(plugin, op_ns, tokens))
+        steps.append(Step(plugin, op_ns))
         common_parts.append((ns, {d: parser.get_default(d) for d in common}))
 
     first = segments[0]
@@ -335,12 +334,21 @@ def _check_inputs_exist(ns: argparse.Namespace) -> None:
 
 
 def _same_vertex_count(hm, mesh_path: str, what: str):
+    """``hm``'s region on the geometry of ``mesh_path``, which must have the same vertices."""
+    import numpy as np
+
     from hl.mesh import load_mesh
+
+    from .region import bbox_diagonal
 
     mesh = load_mesh(mesh_path)
     if mesh.n_vertices != len(hm.V):
         raise InputError(f"{mesh_path} has {mesh.n_vertices} vertices but the region from {what} has "
                          f"{len(hm.V)}; to move a region onto another meshing use `{PROG} transfer --to`")
+    gap = float(np.abs(mesh.V - hm.V).max())
+    if gap > 1e-4 * bbox_diagonal(hm.V):
+        log.warning("%s: vertices differ from those of %s by up to %.3g; using %s's geometry with that region",
+                    mesh_path, what, gap, mesh_path)
     return hm.replace(V=mesh.V, F=mesh.F)
 
 
