@@ -43,12 +43,31 @@ def subdivision_matrix(F: np.ndarray, n_vertices: int, method: str = "midpoint")
     F_new : (4m, 3) int64
     """
     import igl
+    from scipy.sparse import csr_matrix
 
     if method not in METHODS:
         raise InputError(f"unknown subdivision method '{method}' (choose from {', '.join(METHODS)})")
     fn = igl.loop_matrix if method == "loop" else igl.upsample_matrix
-    S, F_new = fn(np.ascontiguousarray(F, dtype=np.int64), int(n_vertices))
-    return S.tocsr(), np.asarray(F_new, dtype=np.int64)
+    F = np.ascontiguousarray(F, dtype=np.int64)
+    used = np.unique(F)
+    if len(used) == n_vertices:
+        S, F_new = fn(F, int(n_vertices))
+        return S.tocsr(), np.asarray(F_new, dtype=np.int64)
+    # libigl's loop_matrix crashes on vertices that no face uses: subdivide the used ones,
+    # then put the unused ones back in place (they stay where they are).
+    compact = np.full(n_vertices, -1, dtype=np.int64)
+    compact[used] = np.arange(len(used))
+    S_used, F_used = fn(np.ascontiguousarray(compact[F]), len(used))
+    S_used = S_used.tocsr().tocoo()
+    n_new = S_used.shape[0] - len(used)
+    rows = np.where(S_used.row < len(used), used[np.minimum(S_used.row, len(used) - 1)],
+                    S_used.row - len(used) + n_vertices)
+    S = csr_matrix((S_used.data, (rows, used[S_used.col])), shape=(n_vertices + n_new, n_vertices))
+    unused = np.setdiff1d(np.arange(n_vertices), used)
+    S = S + csr_matrix((np.ones(len(unused)), (unused, unused)), shape=S.shape)
+    F_used = np.asarray(F_used, dtype=np.int64)
+    back = np.concatenate([used, np.arange(n_vertices, n_vertices + n_new)])
+    return S.tocsr(), back[F_used]
 
 
 def subdivide(hm: "HighlightedMesh", levels: int = 1, method: str = "loop", *,

@@ -68,3 +68,17 @@ def test_reports_which_way(hm_field, hm_soft, caplog):
 def test_bad_arguments(hm_soft, kwargs):
     with pytest.raises(InputError):
         subdivide(hm_soft, **kwargs)
+
+
+@pytest.mark.parametrize("method", ["loop", "midpoint"])
+def test_unused_vertices_stay_put(hm_soft, method):
+    # libigl's loop_matrix alone crashes on vertices that no face uses
+    V = np.vstack([hm_soft.V, [[9.0, 9.0, 9.0]]])
+    hm = hm_soft.replace(V=V, p=np.append(hm_soft.p, np.float32(0.25)))
+    out = subdivide(hm, 1, method)
+    reference = subdivide(hm_soft, 1, method)
+    n = len(hm_soft.V)
+    np.testing.assert_array_equal(out.V[n], [9.0, 9.0, 9.0])
+    assert out.p[n] == np.float32(0.25)
+    np.testing.assert_allclose(np.delete(out.V, n, axis=0), reference.V, atol=1e-12)
+    np.testing.assert_array_equal(np.delete(out.p, n), reference.p)
