@@ -204,7 +204,7 @@ class Highlighter:
         seed = self.config.optim.seed
         torch.manual_seed(seed)
         mlp = FieldMLP(self.config.field.width, self.config.field.depth).to(self.device)
-        optimizer = torch.optim.Adam(mlp.parameters(), lr=self.config.optim.lr)
+        optimizer = torch.optim.Adam(mlp.parameters(), lr=self.config.optim.lr, foreach=True)
         generator = torch.Generator().manual_seed(seed)
         return mlp, optimizer, generator
 
@@ -243,7 +243,7 @@ class Highlighter:
         bar = tqdm(total=optim.iterations, initial=state.iteration, desc="highlight", unit="it",
                    disable=not self.progress, dynamic_ncols=True)
         mlp.train()
-        with _stop_on_signal() as stop:
+        with _stop_on_signal() as stop, _deterministic(self.device):
             while state.iteration < optim.iterations:
                 if state.iteration % snapshot_every == 0 and not any(it == state.iteration for it, _ in state.snapshots):
                     state.snapshots.append((state.iteration, self._vertex_values(mlp)))
@@ -282,6 +282,20 @@ class Highlighter:
         snapshots = [(it, v.numpy().astype(np.float32)) for it, v in state.snapshots]
         snapshots.append((state.iteration, p))
         return Highlight(hm, self.config, state.history, snapshots, state.iteration)
+
+
+@contextmanager
+def _deterministic(device: torch.device):
+    """On CPU, deterministic kernels (index backward accumulates in a fixed order): same seed, same bits."""
+    if device.type != "cpu":
+        yield
+        return
+    previous = torch.are_deterministic_algorithms_enabled(), torch.is_deterministic_algorithms_warn_only_enabled()
+    torch.use_deterministic_algorithms(True, warn_only=True)
+    try:
+        yield
+    finally:
+        torch.use_deterministic_algorithms(previous[0], warn_only=previous[1])
 
 
 @contextmanager
