@@ -102,7 +102,8 @@ def _load_runs(run_dirs, mesh) -> tuple[list, list]:
     return maps, names
 
 
-def _print_table(seg, out_dir: Path, stream=sys.stdout) -> None:
+def _print_table(seg, out_dir: Path, stream=None) -> None:
+    stream = stream if stream is not None else sys.stdout
     share = seg.area_share()
     import numpy as np
 

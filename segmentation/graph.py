@@ -8,7 +8,7 @@ the smoothness weight of cutting there.
 Smoothness weight (the classic mesh-segmentation weighting, Katz & Tal 2003;
 Shlafman et al. 2002): an edge between faces with unit normals n_f, n_g has
 angular distance ``d = eta * (1 - n_f . n_g)`` with ``eta = 1`` across a
-concave crease and ``eta = convex_weight`` (default 0.2) across a convex one,
+concave crease and ``eta = convex_weight`` (default 0) across a convex one,
 so concave creases look "farther" than convex ones of the same angle. The
 weight of cutting the edge is
 
@@ -26,8 +26,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-#: Relative weight of a convex crease's angular distance (Katz & Tal use 0.1–0.2).
-CONVEX_WEIGHT = 0.2
+#: Relative weight of a convex crease's angular distance. Katz & Tal use 0.1-0.2; the
+#: calibration (benchmarks/eval_segmentation.py) was better with 0: only concave creases
+#: (the "minima rule" of part boundaries) make cuts cheaper.
+CONVEX_WEIGHT = 0.0
 
 
 @dataclass

@@ -7,7 +7,7 @@ predictions but are smooth and follow the mesh's creases.
 
 Energy (faces are nodes, shared mesh edges are graph edges)::
 
-    E(l) = sum_f a_f * -log(max(q_f[l_f], clamp))  +  λ * sum_(f,g) w_fg [l_f != l_g]
+    E(l) = sum_f a_f * -log(max(q_f[l_f], 0.5 / K))  +  λ * sum_(f,g) w_fg [l_f != l_g]
 
 with ``a_f`` the face's share of the area, ``q_f`` its normalised class
 probabilities (:mod:`segmentation.unary`) and ``w_fg`` the crease-aware
@@ -27,12 +27,12 @@ from hl.errors import InputError
 from .alpha_expansion import alpha_expansion, potts_energy
 from .cleanup import connected_parts, merge_small_parts
 from .graph import CONVEX_WEIGHT, FaceGraph, face_graph
-from .unary import CLAMP, NONE_NAME, data_costs, face_probabilities, normalize_rows, stack_probabilities, with_none_class
+from .unary import NONE_NAME, data_costs, face_probabilities, normalize_rows, stack_probabilities, with_none_class
 
 log = logging.getLogger("segmentation")
 
 #: Default λ, calibrated with benchmarks/eval_segmentation.py on degraded ground truth.
-SMOOTHNESS = 0.05
+SMOOTHNESS = 0.02
 
 
 @dataclass
@@ -157,7 +157,7 @@ def check_names(names, n_classes: int, none_label: bool = False) -> list:
 
 
 def segment(V, F, probabilities, names=None, smoothness: float = SMOOTHNESS, none_label: bool = False,
-            min_part: float = 0.0, convex_weight: float = CONVEX_WEIGHT, clamp: float = CLAMP,
+            min_part: float = 0.0, convex_weight: float = CONVEX_WEIGHT, clamp: float | None = None,
             graph: FaceGraph | None = None, max_cycles: int = 20) -> Segmentation:
     """Label every face with one of K classes from K per-vertex probability maps.
 
@@ -179,8 +179,8 @@ def segment(V, F, probabilities, names=None, smoothness: float = SMOOTHNESS, non
         surface area into their best neighbour (0 = off).
     convex_weight : float
         How much convex creases attract cuts relative to concave ones.
-    clamp : float
-        Probability floor of the data term.
+    clamp : float, optional
+        Probability floor of the data term (default ``0.5 / K``, K counting "none").
     graph : FaceGraph, optional
         Reuse a graph already built for (V, F).
     max_cycles : int

@@ -14,7 +14,12 @@ independent probabilities (they need not sum to one). Per face:
    uniform distribution).
 4. **data cost** ``-log(max(q, clamp))`` times the face's share of the
    surface area, so the energy does not depend on how finely the surface is
-   meshed and a clamp bounds the cost of disagreeing with a confident map.
+   meshed. The clamp bounds the cost of disagreeing with a confident map;
+   its default, half of the uniform probability (``0.5 / K``), was the most
+   robust to flipped and missing predictions in the calibration
+   (``benchmarks/eval_segmentation.py``) at no cost on clean ones: a face
+   then pays the full price for any label that its maps rate clearly below
+   chance, so a few noisy faces cannot outvote their neighbours.
 """
 
 from __future__ import annotations
@@ -23,8 +28,8 @@ import numpy as np
 
 from hl.errors import InputError
 
-#: Floor on normalised probabilities before the log (cost at most -log(1e-3) = 6.9).
-CLAMP = 1e-3
+#: Default floor on normalised probabilities, as a share of the uniform probability 1 / K.
+CLAMP_SHARE = 0.5
 NONE_NAME = "none"
 
 
@@ -86,7 +91,12 @@ def normalize_rows(Q: np.ndarray) -> np.ndarray:
     return np.where(total > 0, Q / np.where(total > 0, total, 1.0), 1.0 / K)
 
 
-def data_costs(Q: np.ndarray, area: np.ndarray, clamp: float = CLAMP) -> np.ndarray:
+def default_clamp(n_classes: int) -> float:
+    """``CLAMP_SHARE / K``: the default probability floor for K classes."""
+    return CLAMP_SHARE / max(int(n_classes), 1)
+
+
+def data_costs(Q: np.ndarray, area: np.ndarray, clamp: float | None = None) -> np.ndarray:
     """Area-weighted negative log-likelihood of each label.
 
     Parameters
@@ -95,13 +105,15 @@ def data_costs(Q: np.ndarray, area: np.ndarray, clamp: float = CLAMP) -> np.ndar
         Normalised per-face class probabilities.
     area : (m,) float
         Face areas (any unit; scaled to shares of the total here).
-    clamp : float
-        Probabilities below it count as ``clamp``.
+    clamp : float, optional
+        Probabilities below it count as ``clamp``; default ``0.5 / K``.
 
     Returns
     -------
     (m, K) float64, >= 0
     """
+    if clamp is None:
+        clamp = default_clamp(np.shape(Q)[1])
     if not 0 < clamp < 1:
         raise InputError(f"clamp must lie in (0, 1), got {clamp}")
     area = np.asarray(area, dtype=np.float64)
