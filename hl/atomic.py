@@ -16,15 +16,34 @@ from typing import Iterator
 from .errors import InputError
 
 
+def _umask() -> int:
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+#: Permissions of new files: what ``open()`` would give (mkstemp alone would make them 0600).
+_NEW_FILE_MODE = 0o666 & ~_umask()
+
+
 def check_writable_dir(folder: str | os.PathLike) -> Path:
-    """Raise :class:`InputError` unless ``folder`` exists and is writable."""
+    """Raise :class:`InputError` unless ``folder`` exists and files can be created in it.
+
+    Writability is tried, not guessed from permission bits (which say yes to
+    root on a read-only file system): an anonymous temporary file is opened
+    in the folder and closed again, which leaves no entry behind.
+    """
     folder = Path(folder)
     if not folder.exists():
         raise InputError(f"{folder}: output folder does not exist")
     if not folder.is_dir():
         raise InputError(f"{folder}: output folder is not a directory")
-    if not os.access(folder, os.W_OK):
+    if not os.access(folder, os.W_OK | os.X_OK):
         raise InputError(f"{folder}: output folder is not writable")
+    try:
+        tempfile.TemporaryFile(dir=folder).close()
+    except OSError as exc:
+        raise InputError(f"{folder}: output folder is not writable ({exc.strerror or type(exc).__name__})") from None
     return folder
 
 
@@ -34,6 +53,10 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
 
     The temporary file keeps the destination's suffix so that writers which
     pick a format from the extension (trimesh, PIL, numpy) behave the same.
+    Before the rename the data is flushed to disk and the file gets the
+    permissions a plain ``open()`` would have given it (or those of the file
+    it replaces), so a crash leaves either the old file or the new one,
+    never a part of one.
 
     Examples
     --------
@@ -41,17 +64,44 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
     ...     np.save(tmp, array)
     """
     path = Path(path)
-    check_writable_dir(path.parent if str(path.parent) else Path("."))
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix="".join(path.suffixes) or ".tmp",
-                               dir=path.parent)
+    folder = path.parent if str(path.parent) else Path(".")
+    if path.is_dir():
+        raise InputError(f"{path}: is a directory, cannot write a file there")
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix="".join(path.suffixes) or ".tmp", dir=folder)
+    except FileNotFoundError:
+        raise InputError(f"{folder}: output folder does not exist") from None
+    except OSError as exc:
+        raise InputError(f"{folder}: cannot write there ({exc.strerror or type(exc).__name__})") from None
     os.close(fd)
     tmp = Path(tmp)
     try:
         yield tmp
+        try:
+            mode = path.stat().st_mode & 0o7777
+        except OSError:
+            mode = _NEW_FILE_MODE
+        os.chmod(tmp, mode)
+        _fsync(tmp)
         os.replace(tmp, path)
+        _fsync(folder, directory=True)
     finally:
         if tmp.exists():
             tmp.unlink()
+
+
+def _fsync(path: Path, directory: bool = False) -> None:
+    """Flush ``path`` to disk; best effort (some file systems refuse it for folders)."""
+    try:
+        fd = os.open(path, os.O_RDONLY | (getattr(os, "O_DIRECTORY", 0) if directory else 0))
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
 
 
 def write_bytes_atomic(path: str | os.PathLike, data: bytes) -> None:
