@@ -52,6 +52,7 @@ def save_checkpoint(path: str | os.PathLike, mlp: torch.nn.Module, optimizer: to
             value = value if isinstance(value, torch.Tensor) else torch.tensor(value)
             tensors[f"adam.{index}.{name}"] = value.detach().cpu().contiguous()
     tensors["rng.sampling"] = generator.get_state().contiguous()
+    tensors["rng.torch"] = torch.get_rng_state().contiguous()  # unused by the loop today; cheap insurance
     for i, (iteration, values) in enumerate(state.snapshots):
         tensors[f"snapshot.{i}"] = values.detach().cpu().contiguous()
     meta = {"iteration": state.iteration, "history": state.history,
@@ -63,9 +64,50 @@ def save_checkpoint(path: str | os.PathLike, mlp: torch.nn.Module, optimizer: to
     return path
 
 
+HISTORY_KEYS = ("iteration", "loss", "similarity", "seconds")
+
+
+def _check_meta(meta, n_groups: int) -> None:
+    """Types and ranges of the JSON part, before any of it is used."""
+    def number(x):
+        return isinstance(x, (int, float)) and not isinstance(x, bool)
+
+    if not isinstance(meta, dict):
+        raise ValueError("metadata is not a JSON object")
+    iteration = meta.get("iteration")
+    if not isinstance(iteration, int) or isinstance(iteration, bool) or iteration < 0:
+        raise ValueError("'iteration' must be an integer >= 0")
+    history = meta.get("history")
+    if not isinstance(history, list) or len(history) > iteration or not all(
+            isinstance(h, dict) and set(h) == set(HISTORY_KEYS) and all(number(h[k]) for k in HISTORY_KEYS)
+            for h in history):
+        raise ValueError(f"'history' must be a list of at most {iteration} records with {', '.join(HISTORY_KEYS)}")
+    snaps = meta.get("snapshot_iterations")
+    if not isinstance(snaps, list) or not all(isinstance(i, int) and not isinstance(i, bool) and 0 <= i <= iteration
+                                              for i in snaps):
+        raise ValueError("'snapshot_iterations' must be a list of iterations")
+    groups = meta.get("param_groups")
+    if not isinstance(groups, list) or len(groups) != n_groups or not all(isinstance(g, dict) for g in groups):
+        raise ValueError(f"'param_groups' must list {n_groups} optimiser parameter groups")
+
+
 def load_checkpoint(path: str | os.PathLike, mlp: torch.nn.Module, optimizer: torch.optim.Optimizer,
-                    generator: torch.Generator) -> TrainingState:
-    """Restore ``mlp``, ``optimizer`` and ``generator`` in place; return the training state."""
+                    generator: torch.Generator, n_vertices: int | None = None) -> TrainingState:
+    """Restore ``mlp``, ``optimizer`` and ``generator`` in place; return the training state.
+
+    The file is read with safetensors (no pickle). Its JSON metadata is
+    checked for types and ranges, every tensor for the shape the model and
+    the optimiser expect (and snapshots ``n_vertices`` values, when given);
+    the optimiser's hyper-parameters are the ones it was built with (from
+    the validated run configuration), not the file's. Torch's global RNG is
+    restored too when the file has it.
+
+    Raises
+    ------
+    InputError
+        Missing, damaged or foreign checkpoint, or one made for another
+        field architecture.
+    """
     from safetensors import safe_open
 
     path = Path(path)
@@ -73,21 +115,52 @@ def load_checkpoint(path: str | os.PathLike, mlp: torch.nn.Module, optimizer: to
         raise InputError(f"{path}: no checkpoint to resume from")
     try:
         with safe_open(str(path), framework="pt") as f:
-            meta = json.loads(f.metadata()["hl"])
+            raw = (f.metadata() or {}).get("hl")
+            if raw is None:
+                raise ValueError("no hl metadata")
+            meta = json.loads(raw)
+            _check_meta(meta, len(optimizer.param_groups))
             tensors = {k: f.get_tensor(k) for k in f.keys()}
         device = next(mlp.parameters()).device
-        mlp.load_state_dict({k[6:]: v.to(device) for k, v in tensors.items() if k.startswith("field.")})
+        expected = mlp.state_dict()
+        field = {k[6:]: v for k, v in tensors.items() if k.startswith("field.")}
+        if set(field) != set(expected):
+            raise ValueError("its field has other layers than this run's")
+        for name, value in field.items():
+            if value.shape != expected[name].shape or not value.is_floating_point():
+                raise ValueError(f"field.{name} has shape {tuple(value.shape)}, expected {tuple(expected[name].shape)}")
+            if not torch.isfinite(value).all():
+                raise ValueError(f"field.{name} holds NaN or infinite values")
+        params = [p for group in optimizer.param_groups for p in group["params"]]
         slots: dict[int, dict] = {}
         for key, value in tensors.items():
             if key.startswith("adam."):
                 _, index, name = key.split(".", 2)
+                if not index.isdigit() or int(index) >= len(params) or name not in ("step", "exp_avg", "exp_avg_sq"):
+                    raise ValueError(f"unexpected optimiser entry {key}")
+                shape = () if name == "step" else params[int(index)].shape
+                if value.shape != shape or not value.is_floating_point():
+                    raise ValueError(f"{key} has shape {tuple(value.shape)}, expected {tuple(shape)}")
                 slots.setdefault(int(index), {})[name] = value if name == "step" else value.to(device)
-        optimizer.load_state_dict({"state": slots, "param_groups": meta["param_groups"]})
+        if any(len(s) != 3 for s in slots.values()):
+            raise ValueError("incomplete optimiser state")
+        snapshots = []
+        for i, it in enumerate(meta["snapshot_iterations"]):
+            values = tensors[f"snapshot.{i}"]
+            if values.ndim != 1 or not values.is_floating_point() or (
+                    n_vertices is not None and len(values) != n_vertices):
+                raise ValueError(f"snapshot.{i} is not a vector of probabilities")
+            snapshots.append((int(it), values))
+        mlp.load_state_dict({k: v.to(device) for k, v in field.items()})
+        groups = optimizer.state_dict()["param_groups"]
+        optimizer.load_state_dict({"state": slots, "param_groups": groups})
         generator.set_state(tensors["rng.sampling"])
-        snapshots = [(int(it), tensors[f"snapshot.{i}"]) for i, it in enumerate(meta["snapshot_iterations"])]
+        if "rng.torch" in tensors:
+            torch.set_rng_state(tensors["rng.torch"])
         return TrainingState(int(meta["iteration"]), list(meta["history"]), snapshots)
     except InputError:
         raise
     except Exception as exc:  # a damaged or foreign file is the user's problem, not a bug
-        raise InputError(f"{path}: checkpoint is damaged or not an hl checkpoint ({type(exc).__name__}: "
-                         f"{str(exc).splitlines()[0] if str(exc) else ''})") from None
+        text = str(exc).strip()
+        raise InputError(f"{path}: checkpoint is damaged or not an hl checkpoint ({type(exc).__name__}"
+                         f"{': ' + text.splitlines()[0][:200] if text else ''})") from None
