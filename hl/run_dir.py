@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .atomic import write_text_atomic
+from .atomic import check_writable_dir, write_text_atomic
 from .config import HighlightConfig, config_from_dict, config_to_dict
 from .errors import InputError
 from .field import HighlightField
@@ -38,21 +38,31 @@ from .probabilities import load_probabilities, save_probabilities
 from .render import render_views, save_figure, save_png, tile
 
 RUN_FILES = ("probabilities.npy", "highlight.ply", "field.safetensors", "field.json", "config.json", "run.json")
+#: Every file a run writes (relative to the run directory); ``--overwrite`` removes exactly these.
+OUTPUT_FILES = RUN_FILES + ("checkpoint.safetensors", "log.csv", "loss.png", "renders/final.png",
+                            "renders/progress.png")
 
 
 def prepare_run_dir(run_dir: str | os.PathLike, overwrite: bool = False, create: bool = True) -> Path:
-    """Check (and with ``create``, make) ``run_dir``; refuse a non-empty one unless ``overwrite``."""
+    """Check (and with ``create``, make) ``run_dir``; refuse a non-empty one unless ``overwrite``.
+
+    With ``create=False`` nothing is touched: the checks run before any
+    input is loaded, and the folder is made only once everything loaded.
+    """
     run_dir = Path(run_dir)
     if run_dir.exists() and not run_dir.is_dir():
         raise InputError(f"{run_dir}: exists and is not a directory")
-    if run_dir.is_dir() and any(run_dir.iterdir()) and not overwrite:
-        raise InputError(f"{run_dir}: run directory is not empty (pass --overwrite to replace it, "
-                         f"or --resume {run_dir} to continue it)")
-    parent = run_dir.resolve().parent
-    if not parent.is_dir():
-        raise InputError(f"{parent}: output folder does not exist")
-    if not os.access(parent, os.W_OK):
-        raise InputError(f"{parent}: output folder is not writable")
+    if run_dir.is_dir():
+        try:
+            non_empty = any(run_dir.iterdir())
+        except OSError as exc:
+            raise InputError(f"{run_dir}: cannot read this folder ({exc.strerror})") from None
+        if non_empty and not overwrite:
+            raise InputError(f"{run_dir}: run directory is not empty (pass --overwrite to replace it, "
+                             f"or --resume {run_dir} to continue it)")
+        check_writable_dir(run_dir)
+    else:
+        check_writable_dir(run_dir.resolve().parent)
     if create:
         run_dir.mkdir(exist_ok=True)
     return run_dir
@@ -66,11 +76,33 @@ def _sha256(path: Path) -> str:
     return digest.hexdigest()
 
 
+def _check_not_an_output(run_dir: Path, mesh: Path | None) -> None:
+    """An input file is never overwritten: refuse a mesh that this run would write over."""
+    if mesh is None:
+        return
+    mesh = Path(mesh).resolve()
+    for name in OUTPUT_FILES:
+        if (run_dir / name).resolve() == mesh:
+            raise InputError(f"{mesh}: the input mesh is one of the files the run directory {run_dir} gets "
+                             f"written over; copy it elsewhere or choose another run directory")
+
+
 def write_run_start(run_dir: str | os.PathLike, highlighter) -> None:
-    """Record the resolved config and the input mesh before optimising (what ``--resume`` needs)."""
+    """Record the resolved config and the input mesh before optimising (what ``--resume`` needs).
+
+    Outputs of an earlier run in ``run_dir`` (there only with ``--overwrite``)
+    are removed first, so that no stale checkpoint or result can be mistaken
+    for this run's.
+    """
     run_dir = Path(run_dir)
-    write_text_atomic(run_dir / "config.json", json.dumps(config_to_dict(highlighter.config), indent=2))
     source = highlighter.mesh.source
+    _check_not_an_output(run_dir, source)
+    run_dir.mkdir(exist_ok=True)
+    for name in OUTPUT_FILES:
+        stale = run_dir / name
+        if stale.is_file() or stale.is_symlink():
+            stale.unlink()
+    write_text_atomic(run_dir / "config.json", json.dumps(config_to_dict(highlighter.config), indent=2))
     record = {"mesh": str(Path(source).resolve()) if source else None,
               "mesh_sha256": _sha256(Path(source)) if source else None,
               "n_vertices": highlighter.mesh.n_vertices, "n_faces": highlighter.mesh.n_faces,
@@ -78,24 +110,34 @@ def write_run_start(run_dir: str | os.PathLike, highlighter) -> None:
     write_text_atomic(run_dir / "run.json", json.dumps(record, indent=2))
 
 
+def _read_json(path: Path, what: str):
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except (ValueError, OSError) as exc:  # JSONDecodeError and UnicodeDecodeError are ValueErrors
+        text = str(exc).strip().splitlines()[0][:200] if str(exc).strip() else type(exc).__name__
+        raise InputError(f"{path}: damaged {what} ({text})") from None
+
+
 def read_run_start(run_dir: str | os.PathLike) -> tuple[HighlightConfig, Path]:
     """(config, mesh path) of a run, checking that the mesh file is unchanged."""
     run_dir = Path(run_dir)
+    if not run_dir.is_dir():
+        raise InputError(f"{run_dir}: no such run directory")
     for name in ("config.json", "run.json"):
         if not (run_dir / name).is_file():
             raise InputError(f"{run_dir}: not a highlight run directory (no {name})")
-    try:
-        config = config_from_dict(json.loads((run_dir / "config.json").read_text()))
-        record = json.loads((run_dir / "run.json").read_text())
-    except json.JSONDecodeError as exc:
-        raise InputError(f"{run_dir}: damaged run record ({exc})") from None
+    config = config_from_dict(_read_json(run_dir / "config.json", "run configuration"))
+    record = _read_json(run_dir / "run.json", "run record")
     if not isinstance(record, dict) or not isinstance(record.get("mesh"), str):
         raise InputError(f"{run_dir}: this run was not made from a mesh file and cannot be resumed")
+    if not isinstance(record.get("mesh_sha256"), str):
+        raise InputError(f"{run_dir / 'run.json'}: damaged run record (no mesh checksum)")
     mesh = Path(record["mesh"])
     if not mesh.is_file():
         raise InputError(f"{run_dir}: its input mesh {mesh} is gone")
-    if _sha256(mesh) != record.get("mesh_sha256"):
+    if _sha256(mesh) != record["mesh_sha256"]:
         raise InputError(f"{run_dir}: its input mesh {mesh} changed since the run started")
+    _check_not_an_output(run_dir, mesh)
     return config, mesh
 
 
