@@ -24,9 +24,10 @@ def _example_mesh(name: str) -> Path:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from .cli_common import ArgumentParser
     from .cli_options import add_highlight_options
 
-    parser = argparse.ArgumentParser(prog=PROG, description="Localise regions on 3D meshes from text (3D Highlighter).")
+    parser = ArgumentParser(prog=PROG, description="Localise regions on 3D meshes from text (3D Highlighter).")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     h = sub.add_parser("highlight", help="optimise a highlight field for a text prompt",
@@ -53,31 +54,60 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+#: Options that ``--resume`` takes from the run itself (the run's config.json and run.json).
+_FIXED_BY_RUN = ("mesh", "example", "object", "region", "output", "overwrite", "preset", "clip", "views", "lr",
+                 "seed", "device", "up", "primary_view", "field_budget", "checkpoint_every")
+
+
 def _highlight(args) -> int:
     from .cli_common import EXIT_INTERRUPTED
     from .cli_options import config_from_args
     from .errors import InputError
     from .highlighter import Interrupted, highlight, resume
+    from .mesh import load_mesh
+    from .atomic import check_writable_dir
+    from .run_dir import prepare_run_dir
 
     progress = not args.no_progress
+    made_parent = None
     try:
         if args.resume:
+            given = [name for name in _FIXED_BY_RUN if getattr(args, name) not in (None, False, "paper")]
+            if given:
+                options = ", ".join("MESH" if n == "mesh" else "--" + n.replace("_", "-") for n in given)
+                raise InputError(f"--resume continues a run with its own mesh, prompt and settings; "
+                                 f"drop {options} (only --iterations and --no-progress apply)")
             result = resume(args.resume, progress=progress, iterations=args.iterations)
             run_dir = Path(args.resume)
         else:
             if bool(args.mesh) == bool(args.example):
                 raise InputError("give a mesh file or --example NAME (exactly one)")
-            mesh = Path(args.mesh) if args.mesh else _example_mesh(args.example)
+            mesh_path = Path(args.mesh) if args.mesh else _example_mesh(args.example)
             if not args.object or not args.region:
                 raise InputError("--object and --region are required, e.g. --object dog --region hat")
-            config = config_from_args(args, args.object, args.region)
-            run_dir = Path(args.output) if args.output else Path("runs") / f"{mesh.stem}-{args.region.replace(' ', '_')}"
+            config = config_from_args(args, args.object, args.region).validate()
+            if args.output:
+                run_dir = Path(args.output)
+            else:
+                run_dir = Path("runs") / f"{mesh_path.stem}-{args.region.replace(' ', '_').replace('/', '_')}"
+            if not args.output and not run_dir.parent.exists():
+                check_writable_dir(".")
+                made_parent = run_dir.parent  # the default runs/ folder: made here, removed again if left empty
+            else:
+                prepare_run_dir(run_dir, overwrite=args.overwrite, create=False)
+            mesh = load_mesh(mesh_path)  # a bad mesh stops here, before anything is written
+            if made_parent is not None:
+                made_parent.mkdir()
             result = highlight(mesh, config=config, run_dir=run_dir, progress=progress, overwrite=args.overwrite)
     except Interrupted as stopped:
+        where = stopped.checkpoint.parent if stopped.checkpoint is not None else None
         print(f"{PROG}: interrupted after iteration {stopped.result.iterations_done}; outputs so far and a "
-              f"checkpoint are in {stopped.checkpoint.parent}; continue with: hl highlight --resume "
-              f"{stopped.checkpoint.parent}", file=sys.stderr)
+              f"resumable checkpoint are in {where}; continue with: hl highlight --resume {where}",
+              file=sys.stderr)
         return EXIT_INTERRUPTED
+    finally:
+        if made_parent is not None and made_parent.is_dir() and not any(made_parent.iterdir()):
+            made_parent.rmdir()
     share = float(result.mask.mean())
     print(f"{run_dir}: {result.mask.sum()} of {len(result.mask)} vertices highlighted ({share:.1%}); "
           f"see {run_dir / 'renders' / 'final.png'}")
@@ -88,6 +118,7 @@ def _render(args) -> int:
     from .errors import InputError
     from .highlighted_mesh import highlight_colors
     from .mesh import load_mesh
+    from .normalize import UP_AXES
     from .probabilities import load_probabilities
     from .render import render_grid, save_png
     from .atomic import check_writable_dir
@@ -96,21 +127,24 @@ def _render(args) -> int:
         raise InputError("give a mesh file or --example NAME (exactly one)")
     if args.probabilities and args.run:
         raise InputError("give --probabilities or --run, not both")
+    if not (1 <= args.views <= 64 and 16 <= args.resolution <= 4096):
+        raise InputError("--views must lie in [1, 64] and --resolution in [16, 4096]")
+    if args.up not in UP_AXES:
+        raise InputError(f"unknown up axis '{args.up}' (choose from {', '.join(UP_AXES)})")
     out = Path(args.output)
     if out.suffix.lower() != ".png":
         raise InputError(f"{out}: output must be a .png file")
+    if out.is_dir():
+        raise InputError(f"{out}: is a directory, expected a .png file name")
     check_writable_dir(out.parent if str(out.parent) else ".")
-    mesh = load_mesh(args.mesh or _example_mesh(args.example))
+    mesh_path = Path(args.mesh) if args.mesh else _example_mesh(args.example)
+    mesh = load_mesh(mesh_path)
     colors = None
     if args.probabilities or args.run:
-        source = args.probabilities or Path(args.run) / "probabilities.npy"
+        source = Path(args.probabilities) if args.probabilities else Path(args.run) / "probabilities.npy"
+        if args.run and not Path(args.run).is_dir():
+            raise InputError(f"{args.run}: no such run directory")
         colors = highlight_colors(load_probabilities(source, mesh.n_vertices))
-    if not (1 <= args.views <= 64 and 16 <= args.resolution <= 4096):
-        raise InputError("--views must lie in [1, 64] and --resolution in [16, 4096]")
-    from .normalize import UP_AXES
-
-    if args.up not in UP_AXES:
-        raise InputError(f"unknown up axis '{args.up}' (choose from {', '.join(UP_AXES)})")
     image = render_grid(mesh.V, mesh.F, vertex_colors=colors, n_views=args.views, resolution=args.resolution,
                         up=args.up, columns=min(args.views, 4))
     save_png(out, image)
