@@ -118,28 +118,27 @@ def load_clip(spec: str, device: str | torch.device = "cpu") -> ClipModel:
     _register_shipped_configs()
     arch, weights = parse_clip_spec(spec)
     if arch == "":
-        model = _model_from_bare_checkpoint(Path(weights))
+        raise InputError(f"--clip {weights}: name the architecture too, e.g. --clip ViT-B-32:{weights}")
+    if arch not in open_clip.list_models():
+        raise InputError(f"--clip '{spec}': unknown CLIP architecture '{arch}' "
+                         f"(open_clip knows e.g. ViT-B-32, ViT-B-16, ViT-L-14, RN50)")
+    if weights == "random":
+        log.warning("*** CLIP '%s' has RANDOM weights: results mean nothing; use this for timing and tests only ***",
+                    arch)
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(0)  # the same random model in every process, so runs repeat
+            model = open_clip.create_model(arch, pretrained=None)
+    elif _looks_like_path(weights):
+        model = _model_from_checkpoint(arch, Path(weights))
     else:
-        if arch not in open_clip.list_models():
-            raise InputError(f"--clip '{spec}': unknown CLIP architecture '{arch}' "
-                             f"(open_clip knows e.g. ViT-B-32, ViT-B-16, ViT-L-14, RN50)")
-        if weights == "random":
-            log.warning("*** CLIP '%s' has RANDOM weights: results mean nothing; use this for timing and tests only ***",
-                        arch)
-            with torch.random.fork_rng(devices=[]):
-                torch.manual_seed(0)  # the same random model in every process, so runs repeat
-                model = open_clip.create_model(arch, pretrained=None)
-        elif _looks_like_path(weights):
-            model = _model_from_checkpoint(arch, Path(weights))
-        else:
-            model = _model_from_hub(arch, weights, spec)
+        model = _model_from_hub(arch, weights, spec)
     model = model.to(device).eval().requires_grad_(False)
     cfg = getattr(model.visual, "preprocess_cfg", {}) or {}
     size = model.visual.image_size
     size = size[0] if isinstance(size, (tuple, list)) else int(size)
     mean = torch.tensor(cfg.get("mean", OPENAI_MEAN), dtype=torch.float32, device=device)
     std = torch.tensor(cfg.get("std", OPENAI_STD), dtype=torch.float32, device=device)
-    tokenizer = open_clip.get_tokenizer(arch) if arch else open_clip.get_tokenizer("ViT-B-32")
+    tokenizer = open_clip.get_tokenizer(arch)
     return ClipModel(model, tokenizer, spec, size, mean, std)
 
 
@@ -271,6 +270,3 @@ def _model_from_checkpoint(arch: str, path: Path):
                          f"({str(exc).splitlines()[0]})") from None
     return model
 
-
-def _model_from_bare_checkpoint(path: Path):
-    raise InputError(f"--clip {path}: name the architecture too, e.g. --clip ViT-B-32:{path}")
