@@ -263,6 +263,7 @@ def load_mesh(path: str | os.PathLike) -> Mesh:
     ((2903, 3), dtype('int64'))
     """
     path = check_input_file(path)
+    _check_format(path)
     try:
         if path.suffix.lower() == ".obj":
             V, F, n_polygons = read_obj(path)
@@ -285,6 +286,37 @@ def load_mesh(path: str | os.PathLike) -> Mesh:
     for note in mesh.notes:
         log.warning("%s: %s", path, note)
     return mesh
+
+
+def _sniff(head: bytes) -> str | None:
+    """The mesh format the first bytes of a file look like (PLY, GLB, OFF, OBJ), or None."""
+    if head.startswith(b"ply"):
+        return "PLY"
+    if head.startswith(b"glTF"):
+        return "GLB"
+    if b"\0" in head:
+        return None
+    lines = [ln.strip() for ln in head.decode("utf-8", errors="replace").splitlines()]
+    lines = [ln for ln in lines if ln and not ln.startswith("#")]
+    if lines and lines[0].split()[0].endswith("OFF"):
+        return "OFF"
+    if any(ln.startswith(("v ", "f ")) for ln in lines):
+        return "OBJ"
+    return None
+
+
+def _check_format(path: Path) -> None:
+    """Refuse a file whose content is plainly not the format its extension says (a renamed file)."""
+    with open(path, "rb") as f:
+        head = f.read(4096)
+    expected = {".ply": "PLY", ".glb": "GLB", ".off": "OFF", ".obj": "OBJ"}.get(path.suffix.lower())
+    found = _sniff(head)
+    if expected is None or found == expected or (expected == "OBJ" and found is None and b"\0" not in head):
+        return
+    looks = f"; it looks like a{'n' if found in ('OBJ', 'OFF') else ''} {found} file: wrong extension?" if found else ""
+    what = {"PLY": "no 'ply' header", "GLB": "no 'glTF' header", "OFF": "no 'OFF' header",
+            "OBJ": "binary content"}[expected]
+    raise InputError(f"{path}: not a{'n' if expected in ('OBJ', 'OFF') else ''} {expected} file ({what}{looks})")
 
 
 def _load_with_trimesh(path: Path) -> tuple[np.ndarray, np.ndarray, int]:
