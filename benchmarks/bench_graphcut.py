@@ -13,6 +13,13 @@ flips. Rows:
 * ``field+flip10``   and 10% of each map's vertices flipped (p -> 1 - p)
 * ``field+flip30``   and 30% flipped: a stress case, far noisier than a field
 
+``acc`` columns: share of faces labelled with their true part (argmax, cut).
+The true parts here are Euclidean Voronoi cells that ignore the shape, so
+the cut, which moves boundaries into creases, can score a little below the
+argmax on the noise-free row; the columns only show that the synthetic
+problem is sensible and the noise is removed. Segmentation quality is
+measured against human labels by ``benchmarks/eval_segmentation.py``.
+
 For each: time to build the face graph, alpha-expansion time, cycles,
 moves, energies; with ``gco-wrapper`` installed, its ``cut_general_graph``
 on the same energy (time, energy, difference). Then the clean-up's
@@ -49,17 +56,22 @@ def make_mesh(n_faces: int) -> tuple[np.ndarray, np.ndarray, str]:
     return m.vertex_matrix().astype(np.float64), m.face_matrix().astype(np.int64), f"cow ({source.name}, pymeshlab)"
 
 
+def part_seeds(V: np.ndarray, K: int, seed: int = 0) -> np.ndarray:
+    """K vertices whose Voronoi cells (Euclidean) are the true parts."""
+    return V[np.random.default_rng(seed).choice(len(V), K, replace=False)]
+
+
 def make_probabilities(V: np.ndarray, K: int, flip: float, seed: int = 0) -> np.ndarray:
     """(n, K) float32 soft part indicators with smooth errors and optional flips."""
-    rng = np.random.default_rng(seed)
-    seeds = V[rng.choice(len(V), K, replace=False)]
+    seeds = part_seeds(V, K, seed)
+    rng = np.random.default_rng(seed + 1)
     d = np.linalg.norm(V[:, None, :] - seeds[None], axis=2)           # (n, K)
     scale = float(np.ptp(V, axis=0).max())
     margin = (np.sort(d, axis=1)[:, [1]] - d) / scale                   # > 0 inside part k
     freq = rng.normal(scale=4.0 / scale, size=(3, 24))
     phase = rng.uniform(0, 2 * np.pi, 24)
     noise = np.cos(V @ freq + phase) @ rng.normal(scale=0.35, size=(24, K))
-    P = 1.0 / (1.0 + np.exp(-(30.0 * margin + noise * 3.0)))
+    P = 1.0 / (1.0 + np.exp(-(40.0 * margin + noise)))
     if flip > 0:
         mask = rng.random(P.shape) < flip
         P[mask] = 1.0 - P[mask]
@@ -88,7 +100,11 @@ def run(args) -> int:
         gco = None
 
     print(f"\n{'scenario':<14}{'faces':>9}{'K':>3}{'graph s':>9}{'expand s':>9}{'cycles':>7}{'moves':>6}"
-          f"{'E argmax':>11}{'E after':>11}" + (f"{'gco s':>8}{'E gco':>11}{'ΔE %':>8}" if gco else ""))
+          f"{'E argmax':>11}{'E after':>11}{'acc argmax':>11}{'acc cut':>8}"
+          + (f"{'gco s':>8}{'E gco':>11}{'ΔE %':>8}" if gco else ""))
+    centroids = V[F].mean(axis=1)
+    seeds = part_seeds(V, args.labels)
+    truth = np.argmin(np.linalg.norm(centroids[:, None, :] - seeds[None], axis=2), axis=1)
     last = None
     for scenario in args.scenarios:
         flip = 0.0 if scenario == "field" else int(scenario.split("flip")[1]) / 100
@@ -105,7 +121,8 @@ def run(args) -> int:
         t_expand = time.perf_counter() - t  # includes choosing the start, as segment() does
         e_argmax = potts_energy(argmax, unary, graph.edges, weights)
         line = (f"{scenario:<14}{len(F):>9}{args.labels:>3}{t_graph:>9.2f}{t_expand:>9.2f}{result.cycles:>7}"
-                f"{result.moves:>6}{e_argmax:>11.5f}{result.energy_after:>11.5f}")
+                f"{result.moves:>6}{e_argmax:>11.5f}{result.energy_after:>11.5f}"
+                f"{np.mean(argmax == truth):>11.3f}{np.mean(result.labels == truth):>8.3f}")
         if gco:
             t = time.perf_counter()
             labels = gco.cut_general_graph(graph.edges.astype(np.int32), weights, unary,

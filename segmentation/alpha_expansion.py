@@ -166,9 +166,11 @@ def expansion_move(labels: np.ndarray, alpha: int, unary: np.ndarray, edges: np.
 def locality_order(n_nodes: int, edges: np.ndarray) -> np.ndarray:
     """A node order that keeps graph neighbours close in memory (reverse Cuthill-McKee).
 
-    The max-flow's search trees walk neighbour lists; on a 1M-face mesh this
-    order makes each cut about 1.5x faster than a typical file order (and
-    4x faster than a random one). Returns ``perm`` with new node i = old ``perm[i]``.
+    The max-flow's search trees walk neighbour lists, so their speed depends on
+    how the nodes are numbered: on a 1M-face mesh whose faces were shuffled,
+    expansion takes 10.6 s in file order and 5.5 s in this order (on an already
+    well-ordered file the two are alike). Returns ``perm`` with new node
+    i = old ``perm[i]``.
     """
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import reverse_cuthill_mckee

@@ -14,6 +14,7 @@ the other two reuse probabilities that already exist and optimise nothing.
 from __future__ import annotations
 
 import argparse
+import json
 import logging
 import sys
 from pathlib import Path
@@ -80,6 +81,14 @@ def _default_names_from_files(paths) -> list:
                 break
         names.append(name)
     return names
+
+
+def _run_up_axis(run_dir) -> str | None:
+    """The up axis a run was made with (its config.json), for the render."""
+    try:
+        return json.loads((Path(run_dir) / "config.json").read_text()).get("up")
+    except (OSError, ValueError, AttributeError):
+        return None
 
 
 def _load_runs(run_dirs, mesh) -> tuple[list, list]:
@@ -170,6 +179,8 @@ def _body(argv: Sequence[str] | None) -> int:
         maps, default = _load_runs(args.runs, mesh)
         names = check_names(args.names if args.names else default, len(args.runs), args.none_label)
         sources = {n: str(Path(d).resolve()) for n, d in zip(names, args.runs)}
+        if args.up is None:
+            args.up = _run_up_axis(args.runs[0])
 
     seg = segment(mesh.V, mesh.F, maps, names=names, smoothness=args.smoothness, none_label=args.none_label,
                   min_part=args.min_part, convex_weight=args.convex_weight)

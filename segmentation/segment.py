@@ -12,7 +12,8 @@ Energy (faces are nodes, shared mesh edges are graph edges)::
 with ``a_f`` the face's share of the area, ``q_f`` its normalised class
 probabilities (:mod:`segmentation.unary`) and ``w_fg`` the crease-aware
 edge weight (:mod:`segmentation.graph`). Minimised by alpha-expansion
-(:mod:`segmentation.alpha_expansion`), started from the per-face argmax.
+(:mod:`segmentation.alpha_expansion`), started from the per-face argmax (without its
+specks of a few faces, when that is cheaper).
 """
 
 from __future__ import annotations

@@ -4,7 +4,6 @@ import gzip
 import json
 
 import numpy as np
-import pytest
 
 from segmentation import segment
 from segmentation.metrics import hungarian_miou, mean_iou, rand_index
