@@ -40,12 +40,12 @@ def validate_probabilities(p, n_vertices: int | None = None, source: str = "prob
         raise InputError(f"{source}: expected one value per vertex (shape (n,)), got shape {p.shape}")
     if n_vertices is not None and len(p) != n_vertices:
         raise InputError(f"{source}: has {len(p)} values but the mesh has {n_vertices} vertices")
-    p = p.astype(np.float32)
+    p = p.astype(np.float64)  # check before narrowing: 1e300 must not become inf, nor 1 + 1e-9 pass as 1
     if not np.all(np.isfinite(p)):
         raise InputError(f"{source}: contains NaN or infinite values")
     if p.size and (p.min() < 0 or p.max() > 1):
         raise InputError(f"{source}: values must lie in [0, 1] (found {p.min():.4g}..{p.max():.4g})")
-    return p
+    return p.astype(np.float32)
 
 
 def load_probabilities(path: str | os.PathLike, n_vertices: int | None = None) -> np.ndarray:
@@ -90,7 +90,7 @@ def _read_npy(f, path: Path) -> np.ndarray:
             raise ValueError(f"unsupported .npy version {version}")
         reader = npy.read_array_header_1_0 if version == (1, 0) else npy.read_array_header_2_0
         shape, fortran, dtype = reader(f)
-    except (ValueError, TypeError, SyntaxError, EOFError, OverflowError) as exc:
+    except Exception as exc:  # numpy's header parser raises ValueError, SyntaxError, tokenize.TokenError, ...
         raise InputError(f"{path}: damaged .npy header ({_first_line(exc)})") from None
     if dtype.hasobject:
         raise InputError(f"{path}: holds Python objects, not numbers (pickled data is never loaded)")
