@@ -150,10 +150,9 @@ def _body(argv: Sequence[str] | None) -> int:
 
     mesh = load_mesh(args.mesh)
     out_dir = Path(args.out) if args.out else Path(f"{Path(args.mesh).stem}_segmentation")
-    if out_dir.exists() and not out_dir.is_dir():
-        raise InputError(f"{out_dir}: exists and is not a directory")
-    if not out_dir.resolve().parent.is_dir():
-        raise InputError(f"{out_dir.resolve().parent}: output folder does not exist")
+    from .export import check_out_dir
+
+    check_out_dir(out_dir)  # before any work, and without writing anything
 
     sources = {}
     if args.regions:

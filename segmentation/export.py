@@ -90,17 +90,37 @@ def submesh(V: np.ndarray, F: np.ndarray, face_mask: np.ndarray) -> tuple[np.nda
     return V[used], inverse.reshape(-1, 3).astype(np.int64), used.astype(np.int64)
 
 
-def _prepare_out_dir(out_dir: Path) -> Path:
+def check_out_dir(out_dir: str | os.PathLike) -> Path:
+    """Raise :class:`InputError` unless ``out_dir`` can be created or written into.
+
+    Writes nothing: the check creates and removes one temporary file (``os.access``
+    alone says yes to root, even for ``/proc``).
+    """
+    import tempfile
+
+    out_dir = Path(out_dir)
     if out_dir.exists() and not out_dir.is_dir():
         raise InputError(f"{out_dir}: exists and is not a directory")
-    parent = out_dir.resolve().parent
-    if not parent.is_dir():
-        raise InputError(f"{parent}: output folder does not exist")
-    if not out_dir.exists() and not os.access(parent, os.W_OK):
-        raise InputError(f"{parent}: output folder is not writable")
-    out_dir.mkdir(exist_ok=True)
-    (out_dir / "parts").mkdir(exist_ok=True)
-    (out_dir / "renders").mkdir(exist_ok=True)
+    target = out_dir if out_dir.is_dir() else out_dir.resolve().parent
+    if not target.is_dir():
+        raise InputError(f"{target}: output folder does not exist")
+    try:
+        fd, probe = tempfile.mkstemp(prefix=".hl-segment-probe.", dir=target)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError:
+        raise InputError(f"{target}: output folder is not writable") from None
+    return out_dir
+
+
+def _prepare_out_dir(out_dir: Path) -> Path:
+    check_out_dir(out_dir)
+    try:
+        out_dir.mkdir(exist_ok=True)
+        (out_dir / "parts").mkdir(exist_ok=True)
+        (out_dir / "renders").mkdir(exist_ok=True)
+    except OSError as exc:
+        raise InputError(f"{out_dir}: cannot create the output folders ({exc.strerror or exc})") from None
     return out_dir
 
 
