@@ -190,22 +190,28 @@ def _write_figures(run_dir: Path, result, highlighter) -> None:
         ax.imshow(image)
         ax.set_title(f"iteration {iteration}", fontsize=10)
         ax.axis("off")
-    fig.suptitle(f"{result.config.prompt}", fontsize=10)
+    fig.suptitle(result.config.prompt if highlighter.guidance.name == "clip"
+                 else f"{highlighter.guidance.name} guidance", fontsize=10)
     save_figure(run_dir / "renders" / "progress.png", fig)
 
+    clip = highlighter.guidance.name == "clip"
+    title = result.config.prompt if clip else f"{highlighter.guidance.name} guidance (image-space loss)"
     fig, ax = plt.subplots(figsize=(6, 3.5))
     if result.history:
         it = np.array([h["iteration"] for h in result.history])
-        sim = np.array([h["similarity"] for h in result.history])
-        ax.plot(it, sim, lw=0.6, alpha=0.5, label="per iteration")
-        window = max(1, len(sim) // 50)
+        # CLIP: similarity, higher is better; other guidances: their loss, on a log scale
+        y = np.array([h["similarity"] if clip else h["loss"] for h in result.history])
+        ax.plot(it, y, lw=0.6, alpha=0.5, label="per iteration")
+        window = max(1, len(y) // 50)
         if window > 1:
-            smooth = np.convolve(sim, np.ones(window) / window, mode="valid")
+            smooth = np.convolve(y, np.ones(window) / window, mode="valid")
             ax.plot(it[window - 1:], smooth, lw=1.5, label=f"mean of {window}")
-        ax.legend(loc="lower right", fontsize=8)
+        if not clip and np.all(y > 0):
+            ax.set_yscale("log")
+        ax.legend(loc="lower right" if clip else "upper right", fontsize=8)
     ax.set_xlabel("iteration")
-    ax.set_ylabel("CLIP similarity" if highlighter.guidance.name == "clip" else "- image loss")
-    ax.set_title(result.config.prompt, fontsize=9)
+    ax.set_ylabel("CLIP similarity" if clip else "loss")
+    ax.set_title(title, fontsize=9)
     ax.grid(alpha=0.3)
     save_figure(run_dir / "loss.png", fig)
 
