@@ -216,8 +216,9 @@ def read_checkpoint(path: Path) -> dict:
     """A state dict from a checkpoint file, never unpickling arbitrary objects.
 
     ``.safetensors`` through safetensors; TorchScript archives (the original
-    OpenAI files) through ``torch.jit.load``; anything else through
-    ``torch.load(weights_only=True)``, which refuses pickled code.
+    OpenAI files) through :mod:`hl.torchscript_weights`, which reads their
+    tensors without running their code (``torch.jit.load`` would); anything
+    else through ``torch.load(weights_only=True)``, which refuses pickled code.
     """
     from .mesh import check_input_file
 
@@ -230,7 +231,9 @@ def read_checkpoint(path: Path) -> dict:
         except Exception as exc:
             raise InputError(f"{path}: not a readable safetensors checkpoint ({exc})") from None
     if _is_torchscript(path):
-        return torch.jit.load(str(path), map_location="cpu").state_dict()
+        from .torchscript_weights import read_torchscript_state_dict
+
+        return read_torchscript_state_dict(path)
     try:
         data = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:
