@@ -235,7 +235,7 @@ class Highlighter:
         state = TrainingState(0, [], [])
         checkpoint = run_dir / CHECKPOINT_FILE if run_dir is not None else None
         if resume:
-            state = load_checkpoint(checkpoint, mlp, optimizer, generator)
+            state = load_checkpoint(checkpoint, mlp, optimizer, generator, n_vertices=self.mesh.n_vertices)
             log.info("resuming at iteration %d of %d", state.iteration, optim.iterations)
         snapshot_every = optim.snapshot_every or max(1, optim.iterations // 6)
         from tqdm.auto import tqdm
