@@ -16,14 +16,17 @@ from typing import Iterator
 from .errors import InputError
 
 
-def _umask() -> int:
+def _new_file_mode() -> int:
+    """Permissions of a new file: what ``open()`` would give (mkstemp alone makes them 0600)."""
+    try:  # Linux: read the umask without changing it (changing it races with other threads)
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("Umask:"):
+                return 0o666 & ~int(line.split()[1], 8)
+    except (OSError, ValueError):
+        pass
     mask = os.umask(0o022)
     os.umask(mask)
-    return mask
-
-
-#: Permissions of new files: what ``open()`` would give (mkstemp alone would make them 0600).
-_NEW_FILE_MODE = 0o666 & ~_umask()
+    return 0o666 & ~mask
 
 
 def check_writable_dir(folder: str | os.PathLike) -> Path:
@@ -80,7 +83,7 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
         try:
             mode = path.stat().st_mode & 0o7777
         except OSError:
-            mode = _NEW_FILE_MODE
+            mode = _new_file_mode()
         os.chmod(tmp, mode)
         _fsync(tmp)
         os.replace(tmp, path)
