@@ -261,16 +261,28 @@ def test_obj_vertex_order_is_the_file_order(inputs):
 
 
 def test_highlight_proceeds_on_polygons_and_duplicates(inputs, tmp_path, capsys):
-    """A full (1-iteration) run: warnings, exit 0, one probability per vertex line of the file."""
+    """A full (1-iteration) run with --overwrite over an older run: warnings, exit 0, one probability
+    per vertex line of the file; the old run's outputs are replaced, the user's own files stay."""
     run_dir = tmp_path / "run"
+    (run_dir / "renders").mkdir(parents=True)
+    (run_dir / "notes.txt").write_text("mine")
+    (run_dir / "checkpoint.safetensors").write_bytes(b"stale checkpoint of another run")
+    (run_dir / "renders" / "progress.png").write_bytes(b"stale")
     code, err = run("hl", ["highlight", inputs / "duplicates.obj", "--object", "ball", "--region", "top",
-                           "-o", run_dir, "--iterations", "1", "--primary-view", "0,0", *TINY], capsys)
+                           "-o", run_dir, "--overwrite", "--iterations", "1", "--primary-view", "0,0", *TINY],
+                    capsys)
     assert code == 0, err
     assert "duplicate vertices" in err
     p = np.load(run_dir / "probabilities.npy")
     n_file = sum(ln.startswith("v ") for ln in (inputs / "duplicates.obj").read_text().splitlines())
     assert p.shape == (n_file,)
     assert oct((run_dir / "probabilities.npy").stat().st_mode & 0o777) == oct(0o666 & ~_umask())
+    assert (run_dir / "notes.txt").read_text() == "mine"
+    assert (run_dir / "renders" / "progress.png").read_bytes()[:4] == b"\x89PNG"
+    from safetensors import safe_open
+
+    with safe_open(str(run_dir / "checkpoint.safetensors"), framework="pt") as f:
+        assert json.loads(f.metadata()["hl"])["iteration"] == 1
 
 
 def _umask() -> int:
