@@ -144,7 +144,15 @@ class HighlightConfig:
             (0 < self.render.fov < math.pi, "fov must lie in (0, pi)"),
             (self.render.radius > 1, "camera radius must be > 1 (the mesh fills the unit sphere)"),
             (self.render.backend in ("auto", "embree", "torch"), "render backend must be auto, embree or torch"),
-            (self.field.width >= 1 and self.field.depth >= 0, "field width/depth out of range"),
+            (1 <= self.field.width <= 8192 and 0 <= self.field.depth <= 64, "field width/depth out of range"),
+            (all(_is_rgb(c) for c in (self.render.highlight_color, self.render.base_color, self.render.background)),
+             "colours must be three numbers in [0, 1]"),
+            (self.render.ambient >= 0 and self.render.diffuse >= 0, "ambient and diffuse must be >= 0"),
+            (self.views.elev_std >= 0 and self.views.azim_std >= 0, "view spreads must be >= 0"),
+            (self.views.primary_view is None or (len(self.views.primary_view) == 2
+                                                 and abs(self.views.primary_view[1]) <= math.pi / 2),
+             "primary view must be (azimuth, elevation) with |elevation| <= pi/2"),
+            (self.optim.snapshot_every >= 0, "snapshot interval must be >= 0"),
             (self.optim.field_budget is None or self.optim.field_budget >= 16, "field budget must be >= 16"),
             (self.optim.checkpoint_every >= 0, "checkpoint interval must be >= 0"),
             (0 < self.threshold < 1, "threshold must lie in (0, 1)"),
@@ -158,6 +166,10 @@ class HighlightConfig:
         except (KeyError, IndexError, ValueError):
             raise InputError(f"prompt template '{self.prompt_template}' may only use {{object}} and {{region}}") from None
         return self
+
+
+def _is_rgb(color) -> bool:
+    return len(color) == 3 and all(0 <= c <= 1 for c in color)
 
 
 def preset(name: str = "paper", **overrides) -> HighlightConfig:
