@@ -380,6 +380,12 @@ def test_conflicting_region_sources(inputs, out, capsys):
     expect_error(code, err, "hl-segment", "--runs", "--probabilities", "not allowed")
 
 
+def test_render_takes_one_region_source(inputs, out, capsys):
+    code, err = run("hl", ["render", inputs / "good.obj", "--probabilities", inputs / "p_good.npy",
+                           "--run", out, "-o", out / "x.png"], capsys)
+    expect_error(code, err, "hl", "--probabilities or --run, not both")
+
+
 def test_missing_region_source(inputs, out, capsys):
     code, err = run("hl-edit", ["extrude", inputs / "good.obj", "-o", out / "x.ply"], capsys)
     expect_error(code, err, "hl-edit", "no region given")
@@ -579,6 +585,13 @@ def test_resume_bad_run_dirs(inputs, tmp_path, capsys):
     unknown = _fake_run(tmp_path / "unknown", inputs / "good.obj", config=config)
     code, err = run("hl", ["highlight", "--resume", unknown], capsys)
     expect_error(code, err, "hl", "unknown setting", "surprise")
+
+    config = config_to_dict(preset("paper"))
+    config.update(object="ball", region="top", clip="hl-tiny:random")
+    config["render"]["highlight_color"] = [2.0, 0.5]
+    ranged = _fake_run(tmp_path / "ranged", inputs / "good.obj", config=config)
+    code, err = run("hl", ["highlight", "--resume", ranged], capsys)
+    expect_error(code, err, "hl", "colours must be three numbers in [0, 1]")
 
     changed_mesh = tmp_path / "m.obj"
     shutil.copy(inputs / "good.obj", changed_mesh)
