@@ -29,6 +29,8 @@ def add_highlight_options(parser: argparse.ArgumentParser, group_title: str = "h
                    help="primary view in degrees (default: the best of a 360-degree ring, scored by CLIP)")
     g.add_argument("--field-budget", default=None, metavar="N|exact",
                    help="field evaluations per iteration (default 4096; 'exact' = every vertex every iteration)")
+    g.add_argument("--bank-size", type=int, default=None, metavar="N",
+                   help="views rasterised once and drawn from (default 256; 0 = fresh views every iteration)")
     g.add_argument("--checkpoint-every", type=int, default=None, metavar="N",
                    help="write a resumable checkpoint every N iterations (default 100)")
     g.add_argument("--no-progress", action="store_true", help="no progress bars")
@@ -77,6 +79,8 @@ def config_from_args(args: argparse.Namespace, object: str | None = None, region
                 config.optim.field_budget = int(args.field_budget)
             except ValueError:
                 raise InputError(f"--field-budget '{args.field_budget}': expected a number or 'exact'") from None
+    if args.bank_size is not None:
+        config.views.bank_size = args.bank_size
     if args.checkpoint_every is not None:
         config.optim.checkpoint_every = args.checkpoint_every
     return config
