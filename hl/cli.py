@@ -56,7 +56,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 #: Options that ``--resume`` takes from the run itself (the run's config.json and run.json).
 _FIXED_BY_RUN = ("mesh", "example", "object", "region", "output", "overwrite", "preset", "clip", "views", "lr",
-                 "seed", "device", "up", "primary_view", "field_budget", "checkpoint_every")
+                 "seed", "device", "up", "primary_view", "field_budget", "bank_size", "checkpoint_every")
 
 
 def _highlight(args) -> int:
