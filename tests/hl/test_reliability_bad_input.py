@@ -486,8 +486,6 @@ def test_output_folder_not_writable(inputs, unwritable, capsys):
         assert _tree(unwritable) == before
 
 
-@pytest.mark.xfail(reason="hl-segment checks OUT_DIR with os.access only and mkdirs it after segmenting: "
-                          "an unwritable folder ends in a traceback (reported to the segmentation owner)")
 def test_segment_output_folder_not_writable(inputs, unwritable, capsys):
     code, err = run("hl-segment", [inputs / "good.obj", "--probabilities", inputs / "p_good.npy",
                                    "-o", unwritable / "seg", "--no-render"], capsys)
