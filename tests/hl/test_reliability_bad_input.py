@@ -638,3 +638,30 @@ def test_console_script_exit_code_and_single_line(inputs, out):
     assert done.returncode == 2
     assert done.stderr.strip().count("\n") == 0 and done.stderr.startswith("hl: error: "), done.stderr
     assert "nan.obj" in done.stderr
+
+
+# ----------------------------------------------------------------------------- known holes in hl-segment (reported)
+
+@pytest.mark.xfail(reason="hl-segment --regions creates OUT_DIR/runs/ before the CLIP model is loaded, "
+                          "so a bad --clip leaves an empty folder tree behind")
+def test_segment_regions_with_unreachable_clip_writes_nothing(inputs, tmp_path, capsys, monkeypatch):
+    monkeypatch.setenv("HF_HUB_OFFLINE", "1")
+    folder = tmp_path / "out"
+    folder.mkdir()
+    code, err = run("hl-segment", [inputs / "good.obj", "--object", "ball", "--regions", "top", "bottom",
+                                   "--clip", "ViT-B-32:openai", "-o", folder / "seg", "--iterations", "1",
+                                   "--no-progress"], capsys)
+    expect_error(code, err, "hl-segment", "could not fetch CLIP weights", strict=False)
+    assert _tree(folder) == {}
+
+
+@pytest.mark.xfail(reason="hl-segment writes into an existing non-empty OUT_DIR without --overwrite, "
+                          "replacing files that are there")
+def test_segment_refuses_a_non_empty_output_folder(inputs, tmp_path, capsys):
+    folder = tmp_path / "seg"
+    folder.mkdir()
+    (folder / "labels.npy").write_bytes(b"the user's own file")
+    code, err = run("hl-segment", [inputs / "good.obj", "--probabilities", inputs / "p_good.npy",
+                                   "-o", folder, "--no-render"], capsys)
+    assert (folder / "labels.npy").read_bytes() == b"the user's own file"
+    expect_error(code, err, "hl-segment", "not empty")
