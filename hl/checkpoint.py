@@ -91,6 +91,35 @@ def _check_meta(meta, n_groups: int) -> None:
         raise ValueError(f"'param_groups' must list {n_groups} optimiser parameter groups")
 
 
+def read_checkpoint_meta(path: str | os.PathLike) -> dict:
+    """The checkpoint's JSON metadata (iteration, history, ...), checked, without loading any tensor.
+
+    Lets ``--resume`` reject a missing, damaged or foreign checkpoint before
+    the CLIP model and the view bank are built.
+    """
+    from safetensors import safe_open
+
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"{path}: no checkpoint to resume from")
+    try:
+        with safe_open(str(path), framework="pt") as f:
+            raw = (f.metadata() or {}).get("hl")
+            keys = set(f.keys())
+        if raw is None:
+            raise ValueError("no hl metadata")
+        meta = json.loads(raw)
+        groups = meta.get("param_groups") if isinstance(meta, dict) else None
+        _check_meta(meta, len(groups) if isinstance(groups, list) else -1)
+        if "rng.sampling" not in keys or not any(k.startswith("field.") for k in keys):
+            raise ValueError("no field weights or sampling state")
+        return meta
+    except Exception as exc:
+        text = str(exc).strip()
+        raise InputError(f"{path}: checkpoint is damaged or not an hl checkpoint ({type(exc).__name__}"
+                         f"{': ' + text.splitlines()[0][:200] if text else ''})") from None
+
+
 def load_checkpoint(path: str | os.PathLike, mlp: torch.nn.Module, optimizer: torch.optim.Optimizer,
                     generator: torch.Generator, n_vertices: int | None = None) -> TrainingState:
     """Restore ``mlp``, ``optimizer`` and ``generator`` in place; return the training state.

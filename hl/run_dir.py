@@ -29,6 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from .atomic import check_writable_dir, write_text_atomic
+from .checkpoint import CHECKPOINT_FILE, read_checkpoint_meta
 from .config import HighlightConfig, config_from_dict, config_to_dict
 from .errors import InputError
 from .field import HighlightField
@@ -126,7 +127,7 @@ def read_run_start(run_dir: str | os.PathLike) -> tuple[HighlightConfig, Path]:
     for name in ("config.json", "run.json"):
         if not (run_dir / name).is_file():
             raise InputError(f"{run_dir}: not a highlight run directory (no {name})")
-    config = config_from_dict(_read_json(run_dir / "config.json", "run configuration"))
+    config = config_from_dict(_read_json(run_dir / "config.json", "run configuration")).validate()
     record = _read_json(run_dir / "run.json", "run record")
     if not isinstance(record, dict) or not isinstance(record.get("mesh"), str):
         raise InputError(f"{run_dir}: this run was not made from a mesh file and cannot be resumed")
@@ -138,6 +139,7 @@ def read_run_start(run_dir: str | os.PathLike) -> tuple[HighlightConfig, Path]:
     if _sha256(mesh) != record["mesh_sha256"]:
         raise InputError(f"{run_dir}: its input mesh {mesh} changed since the run started")
     _check_not_an_output(run_dir, mesh)
+    read_checkpoint_meta(run_dir / CHECKPOINT_FILE)  # a missing or damaged checkpoint stops here, early
     return config, mesh
 
 
