@@ -130,15 +130,16 @@ def main(argv=None) -> int:
                       f"threads {rows[-1]['threads']}", file=sys.stderr, flush=True)
     finally:
         shutil.rmtree(work, ignore_errors=True)
-    print_table(rows, f"soak: {args.runs} runs of hl.highlight ({config.optim.iterations} iterations, "
-                      f"{'no run dir' if args.no_run_dir else 'run dir'}{', interrupted + resumed' if args.interrupt else ''})")
+    mode = ("no run dir" if args.no_run_dir else "run dir") + (", interrupted + resumed" if args.interrupt else "")
+    print_table(rows, f"soak: {args.runs} runs of hl.highlight ({config.optim.iterations} iterations, {mode})")
     end = rows[-1]
     baseline = baseline or rows[0]
     growth = end["rss MiB"] - baseline["rss MiB"]
     leaked_fds = end["open fds"] - baseline["open fds"]
     leaked_threads = end["threads"] - baseline["threads"]
     print(f"\nafter warm-up (run {baseline['run']}) -> end (run {end['run']}): rss {growth:+.1f} MiB, "
-          f"fds {leaked_fds:+d}, threads {leaked_threads:+d}, gc objects {end['gc objects'] - baseline['gc objects']:+d}")
+          f"fds {leaked_fds:+d}, threads {leaked_threads:+d}, "
+          f"gc objects {end['gc objects'] - baseline['gc objects']:+d}")
     ok = growth <= args.max_growth_mb and leaked_fds <= 0 and leaked_threads <= 0
     print("OK: no growth" if ok else "FAIL: resources grow with the number of runs")
     return 0 if ok else 1

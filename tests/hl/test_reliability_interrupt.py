@@ -25,8 +25,8 @@ import trimesh
 ITERATIONS = 14
 EVERY = 2
 ARGS = ["--object", "ball", "--region", "top", "--clip", "hl-tiny:random", "--iterations", str(ITERATIONS),
-        "--seed", "3", "--primary-view", "20,10", "--checkpoint-every", str(EVERY), "--no-progress",
-        "--device", "cpu"]
+        "--seed", "3", "--primary-view", "20,10", "--checkpoint-every", str(EVERY), "--bank-size", "32",
+        "--no-progress", "--device", "cpu"]
 ENV = dict(os.environ, HF_HUB_OFFLINE="1")
 HL = [sys.executable, "-c", "import sys; from hl.cli import main; sys.exit(main())"]
 TIMEOUT = 300
