@@ -22,7 +22,7 @@ import trimesh
 
 from hl.cli import main as hl_main
 
-TINY = ["--clip", "hl-tiny:random", "--no-progress", "--device", "cpu"]
+TINY = ["--clip", "hl-tiny:random", "--no-progress", "--device", "cpu", "--bank-size", "16"]
 
 
 # ----------------------------------------------------------------------------- helpers

@@ -188,8 +188,8 @@ def _finished_run(mesh_file, folder: Path) -> Path:
     """A run directory with every output, made by the real command (1 iteration)."""
     run_dir = folder / "run"
     assert hl_main(["highlight", str(mesh_file), "--object", "ball", "--region", "top", "--clip", "hl-tiny:random",
-                    "-o", str(run_dir), "--iterations", "1", "--primary-view", "0,0", "--no-progress",
-                    "--device", "cpu"]) == 0
+                    "-o", str(run_dir), "--iterations", "1", "--primary-view", "0,0", "--bank-size", "16",
+                    "--no-progress", "--device", "cpu"]) == 0
     return run_dir
 
 
