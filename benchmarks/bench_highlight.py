@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import statistics
 import resource
 import subprocess
 import sys
@@ -23,7 +24,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).parent))
 
-from common import bumpy_sphere, median_time, print_table  # noqa: E402
+from common import bumpy_sphere, paired_times, print_table  # noqa: E402
 
 
 def measure(n_faces: int, clip_spec: str, repeats: int, device: str, budget) -> dict:
@@ -77,11 +78,14 @@ def measure(n_faces: int, clip_spec: str, repeats: int, device: str, budget) -> 
 
     def instrumented():
         vs = timed("draw views", lambda: h.bank.draw(generator))
-        if exact:
-            union = torch.arange(len(h.anchor_points), device=dev)
-        else:
-            union = timed("field", lambda: torch.unique(torch.cat([v.anchors for v in vs])))
-        values = timed("field", lambda: mlp(h.anchor_points[union]))
+        def field_values():
+            if exact:
+                union = torch.arange(len(h.anchor_points), device=dev)
+            else:
+                union = torch.unique(torch.cat([v.anchors for v in vs]))
+            return union, mlp(h.anchor_points[union])
+
+        union, values = timed("field", field_values)
         imgs = timed("shading", lambda: h.shader.compose(
             anchor_values_to_pixels(vs, values, union, len(h.anchor_points)), vs))
         aug = timed("augmentation", lambda: augment_batch(imgs, config.augment, generator))
@@ -92,19 +96,17 @@ def measure(n_faces: int, clip_spec: str, repeats: int, device: str, budget) -> 
         timed("optimiser", optimizer.step)
         parts.setdefault("field points", []).append(len(union))
 
-    t_clip = median_time(bare_clip, repeats, sync=sync)
-    t_iter = median_time(iteration, repeats, sync=sync)
+    # interleave the two so both see the same machine load; ratio = median of paired ratios
+    t_clip, t_iter = paired_times(bare_clip, iteration, repeats, sync=sync)
     for _ in range(repeats):
         instrumented()
-    import statistics
-
     row = {"faces": len(F), "vertices": len(V), "anchors": len(h.anchor_points),
            "field pts/it": int(statistics.median(parts.pop("field points")))}
-    row["bare CLIP f+b (s)"] = t_clip
-    row["iteration (s)"] = t_iter
-    row["ratio"] = t_iter / t_clip
+    row["ratio"] = statistics.median(i / c for c, i in zip(t_clip, t_iter))
+    t_clip, t_iter = statistics.median(t_clip), statistics.median(t_iter)
+    row["bare CLIP f+b (s)"], row["iteration (s)"] = t_clip, t_iter
     for name, values in parts.items():
-        row[f"{name} (s)"] = statistics.median(values) * (2 if name == "field" else 1) / (2 if name == "field" else 1)
+        row[f"{name} (s)"] = statistics.median(values)
     row["setup: load+raster bank (s)"] = t_init + t_bank
     row["primary view (s)"] = t_primary
     row["primary / 2500 its"] = t_primary / (2500 * t_iter)
@@ -120,7 +122,7 @@ def main():
     parser.add_argument("--clip", default="ViT-B-32:random")
     parser.add_argument("--repeats", type=int, default=9)
     parser.add_argument("--device", default="auto")
-    parser.add_argument("--field-budget", default="4096", help="number or 'exact'")
+    parser.add_argument("--field-budget", default="2048", help="number or 'exact'")
     parser.add_argument("--one", type=int, help=argparse.SUPPRESS)  # internal: measure one size, print JSON
     args = parser.parse_args()
     budget = None if args.field_budget == "exact" else int(args.field_budget)

@@ -41,6 +41,23 @@ def median_time(fn, repeats: int, warmup: int = 2, sync=None) -> float:
     return statistics.median(times)
 
 
+def paired_times(a, b, repeats: int, warmup: int = 2, sync=None) -> tuple[list[float], list[float]]:
+    """Wall times of ``a()`` and ``b()`` measured alternately (same machine load for both)."""
+    def clock(fn):
+        if sync:
+            sync()
+        start = time.perf_counter()
+        fn()
+        if sync:
+            sync()
+        return time.perf_counter() - start
+
+    for _ in range(warmup):
+        a(), b()
+    pairs = [(clock(a), clock(b)) for _ in range(repeats)]
+    return [p[0] for p in pairs], [p[1] for p in pairs]
+
+
 def print_table(rows: list[dict], title: str = "") -> None:
     """Print rows (dicts with the same keys) as a Markdown table."""
     if title:

@@ -28,7 +28,7 @@ def add_highlight_options(parser: argparse.ArgumentParser, group_title: str = "h
     g.add_argument("--primary-view", default=None, metavar="AZIM,ELEV",
                    help="primary view in degrees (default: the best of a 360-degree ring, scored by CLIP)")
     g.add_argument("--field-budget", default=None, metavar="N|exact",
-                   help="field evaluations per iteration (default 4096; 'exact' = every vertex every iteration)")
+                   help="field evaluations per iteration (default 2048; 'exact' = every vertex every iteration)")
     g.add_argument("--bank-size", type=int, default=None, metavar="N",
                    help="views rasterised once and drawn from (default 256; 0 = fresh views every iteration)")
     g.add_argument("--checkpoint-every", type=int, default=None, metavar="N",

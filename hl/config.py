@@ -89,7 +89,7 @@ class OptimConfig:
     lr: float = 1e-4
     """Adam learning rate."""
     seed: int = 0
-    field_budget: int | None = 4096
+    field_budget: int | None = 2048
     """Evaluate the field each iteration on at most this many surface anchors
     that the sampled views see, and interpolate to pixels; None = exact mode
     (every vertex every iteration, as the official code). Meshes with fewer

@@ -290,12 +290,17 @@ def _deterministic(device: torch.device):
     if device.type != "cpu":
         yield
         return
-    previous = torch.are_deterministic_algorithms_enabled(), torch.is_deterministic_algorithms_warn_only_enabled()
+    import torch.utils.deterministic as det
+
+    previous = (torch.are_deterministic_algorithms_enabled(), torch.is_deterministic_algorithms_warn_only_enabled(),
+                det.fill_uninitialized_memory)
     torch.use_deterministic_algorithms(True, warn_only=True)
+    det.fill_uninitialized_memory = False  # NaN-filling every new tensor costs ~5% of an iteration; not needed
     try:
         yield
     finally:
         torch.use_deterministic_algorithms(previous[0], warn_only=previous[1])
+        det.fill_uninitialized_memory = previous[2]
 
 
 @contextmanager

@@ -53,7 +53,7 @@ def anchor_values_to_pixels(views: list[View], values: torch.Tensor, union: torc
     """
     position = torch.full((n_anchors,), -1, dtype=torch.int64, device=union.device)
     position[union] = torch.arange(len(union), device=union.device)
-    return [(values[position[v.anchors][v.local]] * v.weight).sum(dim=1) for v in views]
+    return [_weighted_gather(values, position[v.anchors][v.local], v.weight) for v in views]
 
 
 def vertex_values_to_pixels(views: list[View], values: torch.Tensor, F: torch.Tensor) -> list[torch.Tensor]:
@@ -61,5 +61,15 @@ def vertex_values_to_pixels(views: list[View], values: torch.Tensor, F: torch.Te
     out = []
     for v in views:
         ids, bary = v.vertex_weights(F)
-        out.append((values[ids] * bary).sum(dim=1))
+        out.append(_weighted_gather(values, ids, bary))
     return out
+
+
+def _weighted_gather(values: torch.Tensor, index: torch.Tensor, weight: torch.Tensor) -> torch.Tensor:
+    """``sum_j weight[:, j] * values[index[:, j]]``, (k,) from values (U,), index and weight (k, A).
+
+    ``index_select`` rather than ``values[index]``: its backward is an
+    ``index_add_``, which on CPU is deterministic without the slow sorting
+    path that ``torch.use_deterministic_algorithms`` forces on indexing.
+    """
+    return (values.index_select(0, index.reshape(-1)).view(index.shape) * weight).sum(dim=1)

@@ -9,7 +9,7 @@ from hl.guidance import TargetGuidance
 from ..conftest import shared_data
 
 
-def fit_target(V, F, target, iterations=250, budget=4096, resolution=112, up="y", lr=2e-3):
+def fit_target(V, F, target, iterations=250, budget=2048, resolution=112, up="y", lr=2e-3):
     config = hl.preset("paper")
     config.up = up
     config.optim.iterations = iterations
