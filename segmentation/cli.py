@@ -65,7 +65,7 @@ def build_parser() -> argparse.ArgumentParser:
     run = parser.add_argument_group("runs")
     run.add_argument("--jobs", type=int, default=1, metavar="N",
                      help="highlight N classes at a time, in separate processes (default 1)")
-    run.add_argument("--overwrite", action="store_true", help="replace existing run directories in OUT_DIR/runs")
+    run.add_argument("--overwrite", action="store_true", help="write into a non-empty OUT_DIR, replacing its outputs and run directories")
     run.add_argument("--no-render", action="store_true", help="skip renders/segmentation.png")
     add_highlight_options(parser)
     return parser
@@ -111,6 +111,14 @@ def _load_runs(run_dirs, mesh) -> tuple[list, list]:
     return maps, names
 
 
+def _remove_empty_tree(folder: Path) -> None:
+    """Delete ``folder`` if it holds nothing but (nested) empty folders."""
+    if folder.is_dir() and not any(p.is_file() or p.is_symlink() for p in folder.rglob("*")):
+        import shutil
+
+        shutil.rmtree(folder)
+
+
 def _print_table(seg, out_dir: Path, stream=None) -> None:
     stream = stream if stream is not None else sys.stdout
     share = seg.area_share()
@@ -153,6 +161,10 @@ def _body(argv: Sequence[str] | None) -> int:
     from .export import check_out_dir
 
     check_out_dir(out_dir)  # before any work, and without writing anything
+    if out_dir.is_dir() and any(out_dir.iterdir()) and not args.overwrite:
+        reuse = f", or reuse its highlights with --runs {out_dir}/runs/*" if (out_dir / "runs").is_dir() else ""
+        raise InputError(f"{out_dir}: output folder is not empty (pass --overwrite to replace its contents{reuse})")
+    existed = out_dir.exists()
 
     sources = {}
     if args.regions:
@@ -164,9 +176,14 @@ def _body(argv: Sequence[str] | None) -> int:
 
         config = config_from_args(args, object=args.object)
         out_dir.mkdir(exist_ok=True)
-        P, dirs = highlight_classes(mesh, args.object, args.regions, config, names=names, jobs=args.jobs,
-                                    run_root=out_dir / "runs", progress=not args.no_progress,
-                                    overwrite=args.overwrite)
+        try:
+            P, dirs = highlight_classes(mesh, args.object, args.regions, config, names=names, jobs=args.jobs,
+                                        run_root=out_dir / "runs", progress=not args.no_progress,
+                                        overwrite=args.overwrite)
+        except InputError:
+            if not existed:  # a bad option (e.g. unreachable CLIP weights) leaves nothing behind
+                _remove_empty_tree(out_dir)
+            raise
         maps = P
         sources = {n: str(d) for n, d in zip(names, dirs)}
     elif args.probabilities:

@@ -642,8 +642,6 @@ def test_console_script_exit_code_and_single_line(inputs, out):
 
 # ----------------------------------------------------------------------------- known holes in hl-segment (reported)
 
-@pytest.mark.xfail(reason="hl-segment --regions creates OUT_DIR/runs/ before the CLIP model is loaded, "
-                          "so a bad --clip leaves an empty folder tree behind")
 def test_segment_regions_with_unreachable_clip_writes_nothing(inputs, tmp_path, capsys, monkeypatch):
     monkeypatch.setenv("HF_HUB_OFFLINE", "1")
     folder = tmp_path / "out"
@@ -655,8 +653,6 @@ def test_segment_regions_with_unreachable_clip_writes_nothing(inputs, tmp_path, 
     assert _tree(folder) == {}
 
 
-@pytest.mark.xfail(reason="hl-segment writes into an existing non-empty OUT_DIR without --overwrite, "
-                          "replacing files that are there")
 def test_segment_refuses_a_non_empty_output_folder(inputs, tmp_path, capsys):
     folder = tmp_path / "seg"
     folder.mkdir()
