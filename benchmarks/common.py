@@ -25,22 +25,6 @@ def bumpy_sphere(n_faces: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
     return V * (1 + bumps)[:, None], np.asarray(sphere.faces, np.int64)
 
 
-def median_time(fn, repeats: int, warmup: int = 2, sync=None) -> float:
-    """Median wall time of ``fn()`` in seconds (``sync`` is called before reading the clock, e.g. CUDA)."""
-    for _ in range(warmup):
-        fn()
-    times = []
-    for _ in range(repeats):
-        if sync:
-            sync()
-        start = time.perf_counter()
-        fn()
-        if sync:
-            sync()
-        times.append(time.perf_counter() - start)
-    return statistics.median(times)
-
-
 def paired_times(a, b, repeats: int, warmup: int = 2, sync=None) -> tuple[list[float], list[float]]:
     """Wall times of ``a()`` and ``b()`` measured alternately (same machine load for both)."""
     def clock(fn):
