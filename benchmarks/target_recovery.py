@@ -56,7 +56,7 @@ def fit(mesh, target, budget, iterations, resolution):
     import hl
     from hl.guidance import TargetGuidance
 
-    config = hl.preset("paper")
+    config = hl.preset("paper", object="object", region="part")  # the prompt is unused by TargetGuidance
     config.optim.iterations = iterations
     config.optim.lr = 2e-3
     config.optim.field_budget = budget
