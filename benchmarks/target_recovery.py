@@ -86,8 +86,8 @@ def pixel_difference(highlighter, result) -> float:
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--iterations", type=int, default=300)
-    parser.add_argument("--resolution", type=int, default=128)
+    parser.add_argument("--iterations", type=int, default=1000)
+    parser.add_argument("--resolution", type=int, default=224)
     parser.add_argument("--budget", type=int, default=2048)
     parser.add_argument("--both-modes", action="store_true")
     parser.add_argument("--limit", type=int, default=None, help="meshes per data set")
