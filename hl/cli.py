@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from importlib import import_module
 from pathlib import Path
 
 PROG = "hl"
@@ -51,12 +52,26 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--views", type=int, default=4, help="number of views (default 4)")
     r.add_argument("--resolution", type=int, default=384)
     r.add_argument("--up", default="y", help="axis that points up (default y)")
+
+    for name, (module, summary) in SUBCOMMANDS.items():
+        command = import_module(module)
+        p = sub.add_parser(name, help=summary, description=getattr(command, "DESCRIPTION", summary),
+                           formatter_class=argparse.RawDescriptionHelpFormatter)
+        command.add_arguments(p)
     return parser
+
+
+#: Subcommands that live in their own subpackage: name -> (module, one-line help).
+#: Each module defines ``add_arguments(parser)`` and ``run(args) -> int`` and must
+#: import nothing heavy at module level (``hl --help`` imports it).
+SUBCOMMANDS: dict[str, tuple[str, str]] = {
+}
 
 
 #: Options that ``--resume`` takes from the run itself (the run's config.json and run.json).
 _FIXED_BY_RUN = ("mesh", "example", "object", "region", "output", "overwrite", "preset", "clip", "views", "lr",
-                 "seed", "device", "up", "primary_view", "field_budget", "bank_size", "checkpoint_every")
+                 "seed", "device", "precision", "threads", "up", "primary_view", "field_budget", "bank_size",
+                 "checkpoint_every")
 
 
 def _highlight(args) -> int:
@@ -154,6 +169,8 @@ def _render(args) -> int:
 
 def _main(argv) -> int:
     args = build_parser().parse_args(argv)
+    if args.command in SUBCOMMANDS:
+        return import_module(SUBCOMMANDS[args.command][0]).run(args)
     return {"highlight": _highlight, "render": _render}[args.command](args)
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import math
 
-from .config import PRESETS, HighlightConfig, preset
+from .config import PRECISIONS, PRESETS, HighlightConfig, preset
 from .errors import InputError
 from .normalize import UP_AXES
 
@@ -24,6 +24,12 @@ def add_highlight_options(parser: argparse.ArgumentParser, group_title: str = "h
     g.add_argument("--lr", type=float, default=None, help="Adam learning rate (paper: 1e-4)")
     g.add_argument("--seed", type=int, default=None, help="random seed (default 0); same seed, same result on CPU")
     g.add_argument("--device", default=None, help="auto, cpu, cuda or cuda:N (default auto)")
+    g.add_argument("--precision", default=None, choices=PRECISIONS,
+                   help="arithmetic of the CLIP encoders (default auto: bf16 on CPUs with native bf16, "
+                        "fp16 or bf16 on CUDA, else fp32); the field and optimiser stay fp32")
+    g.add_argument("--threads", type=int, default=None, metavar="N",
+                   help="torch CPU threads (default: torch's choice; recorded in config.json, since CPU results "
+                        "are bit-identical only at the same thread count)")
     g.add_argument("--up", default=None, choices=UP_AXES, help="axis of the mesh that points up (default y)")
     g.add_argument("--primary-view", default=None, metavar="AZIM,ELEV",
                    help="primary view in degrees (default: the best of a 360-degree ring, scored by CLIP)")
@@ -67,6 +73,10 @@ def config_from_args(args: argparse.Namespace, object: str | None = None, region
         config.optim.seed = args.seed
     if args.device is not None:
         config.device = args.device
+    if args.precision is not None:
+        config.precision = args.precision
+    if args.threads is not None:
+        config.threads = args.threads
     if args.up is not None:
         config.up = args.up
     if args.primary_view is not None:

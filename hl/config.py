@@ -13,6 +13,9 @@ from typing import Any
 
 from .errors import InputError
 
+#: Accepted values of ``HighlightConfig.precision``.
+PRECISIONS = ("auto", "fp32", "bf16", "fp16")
+
 
 @dataclass
 class FieldConfig:
@@ -114,6 +117,12 @@ class HighlightConfig:
     'ARCH:random', or 'auto' (ViT-L-14:openai on CUDA, ViT-B-32:openai on CPU)."""
     device: str = "auto"
     """'auto', 'cpu', 'cuda' or 'cuda:N'."""
+    precision: str = "auto"
+    """Arithmetic of the CLIP encoders: 'fp32', 'bf16', 'fp16', or 'auto' (resolved when the run
+    starts and recorded here). The field, shading, loss and optimiser are always fp32."""
+    threads: int = 0
+    """Torch CPU threads for the run (0 = torch's default). The number actually used is recorded
+    here, because results on CPU are bit-identical only at the same thread count."""
     up: str = "y"
     """Which axis of the input mesh points up: x, y, z, -x, -y, -z."""
     threshold: float = 0.5
@@ -156,6 +165,8 @@ class HighlightConfig:
             (self.optim.field_budget is None or self.optim.field_budget >= 16, "field budget must be >= 16"),
             (self.optim.checkpoint_every >= 0, "checkpoint interval must be >= 0"),
             (0 < self.threshold < 1, "threshold must lie in (0, 1)"),
+            (self.precision in PRECISIONS, f"precision must be one of {', '.join(PRECISIONS)}"),
+            (0 <= self.threads <= 1024, "threads must lie in [0, 1024] (0 = torch's default)"),
             (bool(self.object.strip()) and bool(self.region.strip()), "both an object and a region are needed"),
         ]
         for ok, message in checks:

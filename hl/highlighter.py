@@ -108,6 +108,17 @@ def resolve_device(name: str) -> torch.device:
     return device
 
 
+def use_threads(threads: int) -> int:
+    """Set torch's CPU thread count (0 = leave torch's default); return the count in use.
+
+    Process-wide, like ``torch.set_num_threads``. The count is part of a run's
+    config because CPU results are bit-identical only at the same thread count.
+    """
+    if threads and threads != torch.get_num_threads():
+        torch.set_num_threads(threads)
+    return torch.get_num_threads()
+
+
 def _as_mesh(mesh) -> Mesh:
     if isinstance(mesh, Mesh):
         return mesh
@@ -139,6 +150,7 @@ class Highlighter:
         self.mesh = _as_mesh(mesh)
         self.progress = progress
         self.device = resolve_device(self.config.device)
+        self.config.threads = use_threads(self.config.threads)
         self.normalizer = Normalizer.fit(self.mesh.V, self.config.up)
         self.V_unit = self.normalizer.to_unit(self.mesh.V)
         if guidance is None:
