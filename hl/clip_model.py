@@ -15,13 +15,23 @@
 ``hl-tiny`` is a tiny architecture shipped for tests (random weights only).
 A model whose weights cannot be had stops with one :class:`InputError` line;
 weights are never substituted.
+
+Precision: the weights stay fp32 and the image encoder of the guidance loss
+runs under ``torch.autocast`` in bf16 or fp16 when asked (matrix products in
+reduced precision, layer norms and softmax in fp32). The text embedding and
+the primary-view scores are always computed in fp32. ``auto`` picks bf16 on
+CPUs with AMX-BF16 (the only CPUs where it measured faster than fp32), bf16
+on GPUs with native bf16 (compute capability 8.0 or newer), fp16 on older
+GPUs, and fp32 everywhere else; see :func:`resolve_precision`.
 """
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import os
 import zipfile
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -45,6 +55,123 @@ def resolve_clip_spec(spec: str, device: torch.device) -> str:
     if env:
         return env
     return "ViT-L-14:openai" if device.type == "cuda" else "ViT-B-32:openai"
+
+
+#: torch dtype of each reduced precision (fp32 runs without autocast).
+AUTOCAST_DTYPES = {"bf16": torch.bfloat16, "fp16": torch.float16}
+#: Initial gradient scale in fp16 (see :class:`Fp16GradScale`).
+FP16_GRAD_SCALE = 2.0 ** 12
+
+
+def cpu_bf16_is_fast(capabilities: Mapping) -> bool:
+    """Whether bf16 autocast beats fp32 on a CPU with these ``torch.cpu.get_capabilities()``.
+
+    Only AMX-BF16 tiles pay: on this project's Xeon, ViT-B/32 forward+backward
+    took 0.43 s in fp32, 0.26 s in bf16 with AMX, but 0.66 s with AVX512-BF16
+    alone and 1.5 s with neither (``ONEDNN_MAX_CPU_ISA``; benchmarks/bench_precision.py).
+    """
+    return bool(capabilities.get("amx_bf16", False) and capabilities.get("amx_tile", False))
+
+
+def _amx_usable() -> bool:
+    """AMX present, not switched off for oneDNN, and granted by the OS (Linux hands AMX out on request)."""
+    isa = os.environ.get("ONEDNN_MAX_CPU_ISA", "ALL").upper()
+    if not cpu_bf16_is_fast(torch.cpu.get_capabilities()) or not ("AMX" in isa or isa in ("ALL", "DEFAULT")):
+        return False
+    init = getattr(torch.cpu, "_init_amx", None)
+    return bool(init()) if init is not None else True
+
+
+def _cuda_bf16_native(device: torch.device) -> bool:
+    return bool(torch.version.hip) or torch.cuda.get_device_properties(device).major >= 8
+
+
+def resolve_precision(precision: str, device: torch.device) -> tuple[str, str]:
+    """The concrete precision of CLIP's image encoder for ``precision`` on ``device``, and why.
+
+    Parameters
+    ----------
+    precision : {'auto', 'fp32', 'bf16', 'fp16'}
+    device : torch.device
+
+    Returns
+    -------
+    (precision, reason) : (str, str)
+        ``precision`` is one of 'fp32', 'bf16', 'fp16'; ``reason`` is a short phrase for the log.
+
+    Raises
+    ------
+    InputError
+        bf16 asked for on a GPU that cannot do it.
+    """
+    device = torch.device(device)
+    if precision == "auto":
+        if device.type == "cuda":
+            if _cuda_bf16_native(device):
+                return "bf16", f"auto: {torch.cuda.get_device_name(device)} has native bf16"
+            return "fp16", f"auto: {torch.cuda.get_device_name(device)} has no native bf16, so fp16"
+        if device.type == "cpu":
+            if _amx_usable():
+                return "bf16", "auto: this CPU has AMX-BF16"
+            return "fp32", "auto: this CPU has no AMX-BF16, where bf16 is slower than fp32"
+        return "fp32", f"auto: reduced precision is not set up for {device.type}"
+    if precision == "fp32":
+        return "fp32", "as configured"
+    if device.type == "cuda" and precision == "bf16" and not _cuda_bf16_native(device):
+        if not torch.cuda.is_bf16_supported():
+            raise InputError(f"--precision bf16: {torch.cuda.get_device_name(device)} cannot compute in bf16; "
+                             f"use --precision fp16 or fp32")
+        log.warning("%s has no native bf16: bf16 is emulated and slow here; fp16 is the fast choice",
+                    torch.cuda.get_device_name(device))
+    if device.type == "cpu":
+        if precision == "bf16" and not _amx_usable():
+            log.warning("this CPU has no AMX-BF16: bf16 is slower than fp32 here (--precision fp32 is faster)")
+        if precision == "fp16" and not torch.cpu.get_capabilities().get("amx_fp16", False):
+            log.warning("fp16 on a CPU is slower than fp32 (--precision bf16 on CPUs with AMX, else fp32)")
+    return precision, "as configured"
+
+
+class Fp16GradScale:
+    """Loss scaling for gradients that pass back through an fp16 encoder.
+
+    The CLIP loss's gradients w.r.t. the input pixels are around 1e-5, near
+    fp16's smallest normal number (6e-5), so fp16 loses most of their bits
+    (relative error 1.6 % against fp32 on ViT-B/32, 0.15 % with scaling).
+    Backward therefore runs on gradients multiplied by ``scale``, which is
+    divided out again at the input, in fp32. If that overflowed, the
+    iteration's CLIP gradient is dropped (zeros, like a skipped step of
+    ``torch.amp.GradScaler``) and the scale halved.
+    """
+
+    def __init__(self, scale: float = FP16_GRAD_SCALE):
+        self.scale = scale
+
+    def wrap(self, encode, images: torch.Tensor) -> torch.Tensor:
+        """``encode(images)`` with its backward run at ``scale`` times the gradient."""
+        inside = _ScaleGradient.apply(images, 1.0 / self.scale, self)
+        return _ScaleGradient.apply(encode(inside).float(), self.scale, None)
+
+    def overflowed(self) -> None:
+        self.scale /= 2
+        log.warning("fp16 gradient overflow in CLIP's backward: this iteration's CLIP gradient is dropped and "
+                    "the gradient scale lowered to %g", self.scale)
+
+
+class _ScaleGradient(torch.autograd.Function):
+    """Identity forward; backward multiplies the gradient by ``factor`` (zeros it if not finite and ``guard``)."""
+
+    @staticmethod
+    def forward(ctx, x, factor, guard):
+        ctx.factor, ctx.guard = factor, guard
+        return x.view_as(x)
+
+    @staticmethod
+    def backward(ctx, grad):
+        grad = grad * ctx.factor
+        if ctx.guard is not None and not bool(torch.isfinite(grad).all()):
+            ctx.guard.overflowed()
+            grad = torch.zeros_like(grad)
+        return grad, None, None
 
 
 def _register_shipped_configs() -> None:
@@ -80,6 +207,8 @@ class ClipModel:
         The resolved ``--clip`` spec.
     image_size : int
     mean, std : (3,) float32 tensors on the model's device
+    precision : {'fp32', 'bf16', 'fp16'}
+        Arithmetic of :meth:`encode_images` by default (weights are fp32 either way).
     """
 
     model: torch.nn.Module
@@ -88,7 +217,9 @@ class ClipModel:
     image_size: int
     mean: torch.Tensor
     std: torch.Tensor
+    precision: str = "fp32"
     _text_cache: dict = field(default_factory=dict)
+    _fp16_scale: Fp16GradScale = field(default_factory=Fp16GradScale)
 
     @property
     def device(self) -> torch.device:
@@ -103,17 +234,37 @@ class ClipModel:
             self._text_cache[text] = emb / emb.norm()
         return self._text_cache[text]
 
-    def encode_images(self, images: torch.Tensor) -> torch.Tensor:
-        """Unit image embeddings (B, D) of normalised CLIP inputs (B, 3, S, S); differentiable."""
-        emb = self.model.encode_image(images).float()
+    def encode_images(self, images: torch.Tensor, precision: str | None = None) -> torch.Tensor:
+        """Unit image embeddings (B, D) float32 of normalised CLIP inputs (B, 3, S, S) float32; differentiable.
+
+        ``precision`` overrides :attr:`precision` for this call ('fp32' for exact scores).
+        """
+        precision = precision or self.precision
+        with self.autocast(precision):
+            if precision == "fp16" and images.requires_grad and torch.is_grad_enabled():
+                emb = self._fp16_scale.wrap(self.model.encode_image, images)
+            else:
+                emb = self.model.encode_image(images).float()
         return emb / emb.norm(dim=-1, keepdim=True)
 
+    def autocast(self, precision: str | None = None):
+        """Context in which the encoders compute in ``precision`` (default :attr:`precision`)."""
+        dtype = AUTOCAST_DTYPES.get(precision or self.precision)
+        if dtype is None:
+            return contextlib.nullcontext()
+        return torch.autocast(self.device.type, dtype=dtype)
 
-def load_clip(spec: str, device: str | torch.device = "cpu") -> ClipModel:
-    """Load the CLIP model named by ``spec`` (see module docstring)."""
+
+def load_clip(spec: str, device: str | torch.device = "cpu", precision: str = "fp32") -> ClipModel:
+    """Load the CLIP model named by ``spec`` (see module docstring).
+
+    ``precision`` ('auto', 'fp32', 'bf16', 'fp16') is resolved here (:func:`resolve_precision`),
+    logged in one line, and kept in :attr:`ClipModel.precision`.
+    """
     import open_clip
 
     device = torch.device(device)
+    precision, why = resolve_precision(precision, device)
     spec = resolve_clip_spec(spec, device)
     _register_shipped_configs()
     arch, weights = parse_clip_spec(spec)
@@ -139,7 +290,9 @@ def load_clip(spec: str, device: str | torch.device = "cpu") -> ClipModel:
     mean = torch.tensor(cfg.get("mean", OPENAI_MEAN), dtype=torch.float32, device=device)
     std = torch.tensor(cfg.get("std", OPENAI_STD), dtype=torch.float32, device=device)
     tokenizer = open_clip.get_tokenizer(arch)
-    return ClipModel(model, tokenizer, spec, size, mean, std)
+    log.info("precision: CLIP image encoder in %s on %s (%s); text, view scores, field and optimiser in fp32",
+             precision, device.type, why)
+    return ClipModel(model, tokenizer, spec, size, mean, std, precision)
 
 
 def _looks_like_path(weights: str) -> bool:

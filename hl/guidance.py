@@ -44,6 +44,9 @@ class Guidance(Protocol):
 class ClipGuidance:
     """The paper's CLIP loss for one prompt.
 
+    The loss's image embeddings are computed in ``clip.precision``; the text
+    embedding and the primary-view scores always in fp32.
+
     Parameters
     ----------
     clip : ClipModel
@@ -60,8 +63,9 @@ class ClipGuidance:
     def prepare(self, shader: Shader, F: torch.Tensor) -> None:
         pass
 
-    def _embed(self, images: torch.Tensor) -> torch.Tensor:
-        return self.clip.encode_images(to_clip_input(images, self.clip.image_size, self.clip.mean, self.clip.std))
+    def _embed(self, images: torch.Tensor, precision: str | None = None) -> torch.Tensor:
+        clip_input = to_clip_input(images, self.clip.image_size, self.clip.mean, self.clip.std)
+        return self.clip.encode_images(clip_input, precision)
 
     def loss(self, images, views, generator):
         augmented = augment_batch(images, self.augment, generator)
@@ -71,7 +75,8 @@ class ClipGuidance:
 
     @torch.no_grad()
     def score_views(self, images):
-        return (self._embed(images) @ self.text).cpu().numpy()
+        # fp32 whatever the loop's precision: an argmax over a dozen close scores picks the primary view
+        return (self._embed(images, "fp32") @ self.text).cpu().numpy()
 
 
 class TargetGuidance:
