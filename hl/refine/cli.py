@@ -1,0 +1,131 @@
+"""``hl refine``: correct a run's region by clicks given on the command line.
+
+Imports nothing heavy at module level: ``hl --help`` builds this parser.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+DESCRIPTION = """\
+Continue a run's optimisation from its field, with the run's guidance plus a click term that pulls
+the clicked vertices (and a small geodesic disk around each) in or out of the region. Writes a NEW
+run directory (default RUN-refined-1, -2, ...); RUN itself is never modified.
+
+examples:
+  hl refine runs/cow-hat --include 812,813 --exclude 40 -o runs/cow-hat-2
+  hl refine runs/cow-hat --include-points "0.1,0.52,0.03;0.12,0.5,0.0" --iterations 300
+
+Clicks are vertex ids in the mesh file's vertex order, or points in the mesh's coordinates, snapped to
+the nearest vertex. Clicks recorded by an earlier refinement of RUN are kept (--forget-clicks drops them).
+A run fitted with CLIP is refined with CLIP again (its model, prompt and precision, from config.json).
+A run fitted with another guidance (TargetGuidance, whose target is not saved) is refined with the
+clicks alone, with a warning: the same as --guidance none. Away from the clicks a hold term keeps the
+field where it was."""
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("run", metavar="RUN", help="a finished (or interrupted) run directory")
+    parser.add_argument("--include", action="append", default=[], metavar="V1,V2,...",
+                        help="vertex ids to put in the region (repeatable)")
+    parser.add_argument("--exclude", action="append", default=[], metavar="V1,V2,...",
+                        help="vertex ids to take out of the region (repeatable)")
+    parser.add_argument("--include-points", action="append", default=[], metavar="'X,Y,Z;...'",
+                        help="points in mesh coordinates to put in the region (nearest vertex)")
+    parser.add_argument("--exclude-points", action="append", default=[], metavar="'X,Y,Z;...'",
+                        help="points in mesh coordinates to take out of the region (nearest vertex)")
+    parser.add_argument("-o", "--output", metavar="NEW_RUN", help="new run directory (default RUN-refined-N)")
+    parser.add_argument("--overwrite", action="store_true", help="replace a non-empty NEW_RUN")
+    parser.add_argument("--iterations", type=int, default=200, metavar="N", help="optimisation steps (default 200)")
+    parser.add_argument("--guidance", default="run", choices=("run", "none"),
+                        help="run: the run's own, e.g. CLIP (default); none: the clicks and the hold term "
+                             "alone (fast, no CLIP)")
+    parser.add_argument("--radius", type=float, default=None, metavar="R",
+                        help="geodesic radius of each click's disk, share of the bounding-box diagonal "
+                             "(default 0.03; 0 = the clicked vertices only)")
+    parser.add_argument("--strength", type=float, default=None, metavar="S",
+                        help="weight of the click term against the guidance (default 1)")
+    parser.add_argument("--hold", type=float, default=None, metavar="H",
+                        help="weight of the term that keeps the field where it was away from the clicks "
+                             "(default 1; 0 = none)")
+    parser.add_argument("--lr", type=float, default=None, help="Adam learning rate (default 1e-4)")
+    parser.add_argument("--seed", type=int, default=None, help="view sampling seed (default: the run's)")
+    parser.add_argument("--device", default=None, help="auto, cpu, cuda or cuda:N (default: the run's setting)")
+    parser.add_argument("--forget-clicks", action="store_true",
+                        help="drop the clicks recorded by earlier refinements of RUN")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bars")
+
+
+def parse_vertex_ids(texts: list[str], option: str) -> list[int]:
+    """['1,2', '7'] -> [1, 2, 7]; one-line error for anything else."""
+    from ..errors import InputError
+
+    ids = []
+    for text in texts:
+        for token in text.replace(" ", ",").split(","):
+            if not token:
+                continue
+            try:
+                ids.append(int(token))
+            except ValueError:
+                raise InputError(f"{option} '{text}': expected vertex ids separated by commas, "
+                                 f"e.g. 12,40,511") from None
+    return ids
+
+
+def parse_points(texts: list[str], option: str):
+    """['x,y,z;x,y,z'] -> (k, 3) float64; one-line error for anything else."""
+    import numpy as np
+
+    from ..errors import InputError
+
+    points = []
+    for text in texts:
+        for chunk in text.split(";"):
+            if not chunk.strip():
+                continue
+            try:
+                xyz = [float(v) for v in chunk.split(",")]
+            except ValueError:
+                xyz = []
+            if len(xyz) != 3 or not all(np.isfinite(xyz)):
+                raise InputError(f"{option} '{text}': expected points as X,Y,Z separated by ';', "
+                                 f"e.g. '0.1,0.5,0;0.2,0.4,0'")
+            points.append(xyz)
+    return np.array(points, dtype=np.float64).reshape(-1, 3)
+
+
+def run(args) -> int:
+    from ..cli_common import EXIT_INTERRUPTED
+    from ..errors import InputError
+    from ..highlighter import Interrupted
+    from .refiner import refine, refined_run_dir
+
+    include = parse_vertex_ids(args.include, "--include")
+    exclude = parse_vertex_ids(args.exclude, "--exclude")
+    include_points = parse_points(args.include_points, "--include-points")
+    exclude_points = parse_points(args.exclude_points, "--exclude-points")
+    if not (include or exclude or len(include_points) or len(exclude_points)):
+        raise InputError("nothing to refine: give --include/--exclude vertex ids or --include-points/"
+                         "--exclude-points")
+    if not Path(args.run).is_dir():
+        raise InputError(f"{args.run}: no such run directory")
+    out = Path(args.output) if args.output else refined_run_dir(args.run)
+    options = {name: getattr(args, name) for name in ("radius", "strength", "hold", "lr", "seed", "device")
+               if getattr(args, name) is not None}
+    try:
+        result = refine(args.run, include, exclude, include_points=include_points, exclude_points=exclude_points,
+                        iterations=args.iterations, guidance=args.guidance, run_dir=out, overwrite=args.overwrite,
+                        progress=not args.no_progress, keep_clicks=not args.forget_clicks, **options)
+    except Interrupted as stopped:
+        print(f"hl: interrupted after iteration {stopped.result.iterations_done}; the refinement so far is in "
+              f"{out}; refine again from {args.run} or from {out}", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    clicks = result.field.meta["clicks"]
+    p, threshold = result.probabilities, result.config.threshold
+    obeyed = int((p[clicks["include"]] >= threshold).sum() + (p[clicks["exclude"]] < threshold).sum())
+    total = len(clicks["include"]) + len(clicks["exclude"])
+    print(f"{out}: {int(result.mask.sum())} of {len(p)} vertices highlighted ({result.mask.mean():.1%}); "
+          f"{obeyed} of {total} clicks obeyed; see {out / 'renders' / 'final.png'}")
+    return 0
