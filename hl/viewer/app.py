@@ -517,10 +517,10 @@ class Viewer:
         primary = run_cameras(item.config)[0] if item.config else None
         if client is None or primary is None:
             return
-        with client.atomic():
+        with client.atomic():  # position first: viser moves look_at along with it
             client.camera.fov = primary.fov
-            client.camera.look_at = tuple(scene.offset)
             client.camera.position = tuple(scene.offset + primary.position)
+            client.camera.look_at = tuple(scene.offset)
             client.camera.up_direction = (0.0, 1.0, 0.0)
 
     def _build_parts_folder(self, item: Item) -> None:

@@ -46,6 +46,7 @@ class RefineJob:
         self.out_dir = Path(out_dir)
         self.on_progress, self.on_done, self.on_error = on_progress, on_done, on_error
         self.thread = threading.Thread(target=self._run, name="hl-view-refine", daemon=True)
+        self.finished = threading.Event()  # set before on_done / on_error run, so they see it finished
 
     def start(self) -> "RefineJob":
         self.thread.start()
@@ -53,7 +54,7 @@ class RefineJob:
 
     @property
     def running(self) -> bool:
-        return self.thread.is_alive()
+        return self.thread.is_alive() and not self.finished.is_set()
 
     def _run(self) -> None:
         try:
@@ -62,9 +63,12 @@ class RefineJob:
             refine(self.run_dir, include=self.include, exclude=self.exclude, iterations=self.iterations,
                    run_dir=self.out_dir, progress=False, callback=self.on_progress)
         except InputError as exc:
+            self.finished.set()
             self.on_error(" ".join(str(exc).split()), True)
         except Exception as exc:  # a bug: keep the traceback for the report, tell the page
             log.exception("refinement failed")
+            self.finished.set()
             self.on_error(f"{type(exc).__name__}: {exc} (a bug in hl; the traceback is in the terminal)", False)
         else:
+            self.finished.set()
             self.on_done(self.out_dir)

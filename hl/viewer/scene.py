@@ -42,21 +42,25 @@ class ItemScene:
         self.camera_nodes: dict[str, object] = {}
         self.part_nodes: list = []
         self._picker: Picker | None = None
+        self.item: Item | None = None
         self.set_item(item)
 
     # -- content -------------------------------------------------------------------------------
 
     def set_item(self, item: Item) -> None:
         """(Re)build the geometry-dependent nodes for ``item`` (a new version of a run, or another item)."""
+        same_cameras = self.item is not None and self.item.config == item.config
         self.item = item
         self.U = Normalizer.fit(item.V, item.up).to_unit(item.V)
         self._picker = None
         for node in self.part_nodes:
-            node.remove()
+            if node is not None:
+                node.remove()
         self.part_nodes = []
         if item.kind == SEGMENTATION:
             self._add_parts()
-        self._add_cameras()
+        if not same_cameras:  # a live run's new checkpoint keeps its config: keep its frustums too
+            self._add_cameras()
 
     def show_values(self, p: np.ndarray | None, mode: str, threshold: float) -> None:
         """Colour the mesh by ``p`` (None: plain gray) in display ``mode``; segmentations keep their parts."""

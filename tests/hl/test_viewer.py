@@ -134,6 +134,14 @@ def test_a_port_in_use_is_one_line_and_exit_2(work, capsys):
     assert len(err) == 1 and f"port {port} on 127.0.0.1 is already in use" in err[0], err
 
 
+@pytest.mark.parametrize("host, message", [("10.255.255.1", "not an address of this machine"),
+                                           ("no-such-host.invalid", "not a host name or address")])
+def test_a_host_that_is_not_this_machine_is_one_line_and_exit_2(work, capsys, host, message):
+    assert hl_main(["view", str(work / "blob-top"), "--host", host, "--port", "8765", "--no-browser"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and message in err[0], err
+
+
 def test_probabilities_must_pair_with_mesh_paths(work, capsys):
     assert hl_main(["view", str(work / "blob.obj"), "--probabilities", str(work / "top.npy"),
                     "--probabilities", str(work / "bottom.npy"), "--no-browser"]) == 2
@@ -277,6 +285,7 @@ class _Gate(hl.TargetGuidance):
 
 
 def test_a_run_in_progress_shows_its_checkpoint_and_updates_live(tmp_path):
+    from hl.viewer import Viewer
     from hl.viewer.items import load_item
     from hl.viewer.live import Watcher
 
@@ -292,14 +301,24 @@ def test_a_run_in_progress_shows_its_checkpoint_and_updates_live(tmp_path):
         assert live.running and live.iteration == 10 and live.p is not None
         assert [r["iteration"] for r in live.history] == list(range(1, 11))
         assert not (run / "probabilities.npy").exists()
+        viewer = Viewer([live], poll=None, export_dir=tmp_path)
+        assert "running, iteration 10 of 30 (updates live)" in viewer._h["run_info"].content
         seen = []
-        watcher = Watcher(lambda: [live], lambda index, item: seen.append(item))  # polled by hand here
+
+        def replace(index, item):
+            seen.append(item)
+            viewer._replace_item(index, item)
+
+        watcher = Watcher(lambda: viewer.items, replace)  # polled by hand here
         assert watcher.poll() == 0 and seen == []  # nothing changed yet
     finally:
         gate.release.set()
         worker.join(60)
     assert watcher.poll() == 1 and watcher.poll() == 0
     assert len(seen) == 1 and seen[0].status == "complete" and seen[0].iteration == 30
+    assert "complete, iteration 30 of 30" in viewer._h["run_info"].content
+    assert f"{100 * (seen[0].p >= 0.5).mean():.1f}% of vertices" in viewer._h["share"].content
+    viewer.stop()
     # the field the viewer rebuilt from the checkpoint at iteration 10 is the run's own snapshot at 10
     snapshot_10 = dict(seen[0].snapshots)[10]
     assert np.allclose(live.p, snapshot_10, atol=1e-5)
@@ -348,4 +367,5 @@ def test_viewer_refine_writes_a_new_run_and_leaves_the_source(viewer, work):
     assert refined.path == out and viewer.active == len(viewer.items) - 1
     assert refined.p[inside] >= 0.5 and refined.p[outside] < 0.5
     assert viewer.clicks[0] == {}
+    assert not viewer._h["refine"].disabled and not viewer._h["progress"].visible  # ready for the next round
     assert _tree_digest(source) == before
