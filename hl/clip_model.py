@@ -28,6 +28,7 @@ GPUs, and fp32 everywhere else; see :func:`resolve_precision`.
 from __future__ import annotations
 
 import contextlib
+import copy
 import logging
 import os
 import zipfile
@@ -66,9 +67,10 @@ FP16_GRAD_SCALE = 2.0 ** 12
 def cpu_bf16_is_fast(capabilities: Mapping) -> bool:
     """Whether bf16 autocast beats fp32 on a CPU with these ``torch.cpu.get_capabilities()``.
 
-    Only AMX-BF16 tiles pay: on this project's Xeon, ViT-B/32 forward+backward
-    took 0.43 s in fp32, 0.26 s in bf16 with AMX, but 0.66 s with AVX512-BF16
-    alone and 1.5 s with neither (``ONEDNN_MAX_CPU_ISA``; benchmarks/bench_precision.py).
+    Only AMX-BF16 tiles pay: on this project's Xeon, a ViT-B/32 forward+backward
+    of 5 views took 0.44 s in fp32 and 0.14 s in bf16 with AMX, but bf16 took
+    0.54 s with AVX512-BF16 alone and 1.5 s with neither (oneDNN limited through
+    ``ONEDNN_MAX_CPU_ISA``; ``benchmarks/bench_precision.py speed``).
     """
     return bool(capabilities.get("amx_bf16", False) and capabilities.get("amx_tile", False))
 
@@ -126,8 +128,9 @@ def resolve_precision(precision: str, device: torch.device) -> tuple[str, str]:
     if device.type == "cpu":
         if precision == "bf16" and not _amx_usable():
             log.warning("this CPU has no AMX-BF16: bf16 is slower than fp32 here (--precision fp32 is faster)")
-        if precision == "fp16" and not torch.cpu.get_capabilities().get("amx_fp16", False):
-            log.warning("fp16 on a CPU is slower than fp32 (--precision bf16 on CPUs with AMX, else fp32)")
+        caps = torch.cpu.get_capabilities()
+        if precision == "fp16" and not (caps.get("avx512_fp16", False) or caps.get("amx_fp16", False)):
+            log.warning("this CPU has no AVX512-FP16: fp16 runs on slow fallback kernels here (use --precision fp32)")
     return precision, "as configured"
 
 
@@ -155,6 +158,63 @@ class Fp16GradScale:
         self.scale /= 2
         log.warning("fp16 gradient overflow in CLIP's backward: this iteration's CLIP gradient is dropped and "
                     "the gradient scale lowered to %g", self.scale)
+
+
+def reduced_image_encoder(visual: torch.nn.Module, dtype: torch.dtype, device_type: str) -> torch.nn.Module:
+    """A copy of CLIP's image tower laid out to run fast under ``torch.autocast(dtype)``.
+
+    For open_clip's VisionTransformer (other towers are only copied):
+
+    * matrix weights (Linear, Conv2d, attention projections) are stored in
+      ``dtype``: autocast would round them to exactly that on every call
+      (the same bits), and the per-call cast cost 15 % of a ViT-B/32 step;
+    * on CPU, attention is computed as plain matmuls and a softmax instead of
+      the fused kernel, whose bf16 backward is 5 times slower than fp32 on
+      CLIP's short token sequences;
+    * the patch embedding (a convolution whose kernel equals its stride) is
+      the same product written as a matmul over patches; oneDNN's backward
+      of that convolution was 12 % of a bf16 step.
+
+    Layer norms, embeddings and the final projection stay fp32, as autocast
+    leaves them. Together these took a bf16 ViT-B/32 step of 5 views on CPU
+    from 0.26 s (plain autocast) to 0.13 s (fp32: 0.44 s).
+    """
+    import open_clip.transformer as oc
+
+    reduced = copy.deepcopy(visual)
+    if not isinstance(reduced, oc.VisionTransformer):
+        return reduced
+    for module in reduced.modules():
+        if isinstance(module, (torch.nn.Linear, torch.nn.Conv2d)):
+            module.to(dtype)
+        elif isinstance(module, oc.Attention):
+            for name in ("in_proj_weight", "in_proj_bias", "q_proj_weight", "k_proj_weight", "v_proj_weight"):
+                weight = getattr(module, name)
+                if weight is not None:
+                    weight.data = weight.data.to(dtype)
+            if device_type == "cpu":
+                module.use_sdpa = False
+    conv = reduced.conv1
+    if conv.kernel_size == conv.stride and conv.padding == (0, 0) and conv.dilation == (1, 1) and conv.groups == 1:
+        reduced.conv1 = _PatchEmbedding(conv)
+    return reduced
+
+
+class _PatchEmbedding(torch.nn.Module):
+    """``Conv2d(kernel_size=p, stride=p)`` as a matmul over the image's p x p patches (same output layout)."""
+
+    def __init__(self, conv: torch.nn.Conv2d):
+        super().__init__()
+        self.p = conv.kernel_size[0]
+        self.weight = torch.nn.Parameter(conv.weight.detach().flatten(1), requires_grad=False)  # (D, 3 p p)
+        self.bias = conv.bias
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        b, c, h, w = x.shape
+        p = self.p
+        patches = x.reshape(b, c, h // p, p, w // p, p).permute(0, 2, 4, 1, 3, 5).reshape(b, -1, c * p * p)
+        out = torch.nn.functional.linear(patches, self.weight, self.bias)  # (B, h/p * w/p, D)
+        return out.transpose(1, 2).reshape(b, -1, h // p, w // p)
 
 
 class _ScaleGradient(torch.autograd.Function):
@@ -208,7 +268,8 @@ class ClipModel:
     image_size : int
     mean, std : (3,) float32 tensors on the model's device
     precision : {'fp32', 'bf16', 'fp16'}
-        Arithmetic of :meth:`encode_images` by default (weights are fp32 either way).
+        Arithmetic of :meth:`encode_images` by default. ``model`` stays fp32 (text, exact
+        scores); reduced precision runs a :func:`reduced_image_encoder` copy of its image tower.
     """
 
     model: torch.nn.Module
@@ -220,6 +281,7 @@ class ClipModel:
     precision: str = "fp32"
     _text_cache: dict = field(default_factory=dict)
     _fp16_scale: Fp16GradScale = field(default_factory=Fp16GradScale)
+    _reduced: dict = field(default_factory=dict)  # precision -> reduced_image_encoder copy, made on first use
 
     @property
     def device(self) -> torch.device:
@@ -240,12 +302,27 @@ class ClipModel:
         ``precision`` overrides :attr:`precision` for this call ('fp32' for exact scores).
         """
         precision = precision or self.precision
+        encode = self.model.encode_image if precision == "fp32" else self._reduced_encoder(precision)
         with self.autocast(precision):
             if precision == "fp16" and images.requires_grad and torch.is_grad_enabled():
-                emb = self._fp16_scale.wrap(self.model.encode_image, images)
+                emb = self._fp16_scale.wrap(encode, images)
             else:
-                emb = self.model.encode_image(images).float()
+                emb = encode(images).float()
         return emb / emb.norm(dim=-1, keepdim=True)
+
+    def _reduced_encoder(self, precision: str):
+        if precision not in self._reduced:
+            self._reduced[precision] = reduced_image_encoder(self.model.visual, AUTOCAST_DTYPES[precision],
+                                                             self.device.type)
+        visual = self._reduced[precision]
+
+        def encode(images):
+            out = visual(images)  # what model.encode_image does with its own tower
+            if isinstance(out, dict):
+                return out["pooled"]
+            return out[0] if isinstance(out, (tuple, list)) else out
+
+        return encode
 
     def autocast(self, precision: str | None = None):
         """Context in which the encoders compute in ``precision`` (default :attr:`precision`)."""

@@ -89,6 +89,25 @@ def test_image_encoder_runs_reduced_but_close(clips, images):
         assert torch.equal(clips[precision].encode_images(images, "fp32"), reference)
 
 
+@pytest.mark.parametrize("device_type", ["cpu", "cuda"])  # the CUDA layout keeps the fused attention
+def test_reduced_tower_computes_what_plain_autocast_computes(clips, images, device_type):
+    model = clips["fp32"].model
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        plain = model.encode_image(images).float()  # open_clip's tower, fp32 weights, fused attention
+        reduced = clip_model.reduced_image_encoder(model.visual, torch.bfloat16, device_type)
+        fast = reduced(images).float()
+    assert torch.nn.functional.cosine_similarity(fast, plain).min() > 0.999
+    block = reduced.transformer.resblocks[0]
+    assert block.mlp.c_fc.weight.dtype == torch.bfloat16 and block.attn.use_sdpa == (device_type == "cuda")
+    assert model.visual.transformer.resblocks[0].mlp.c_fc.weight.dtype == torch.float32  # the fp32 model is kept
+
+
+def test_patch_embedding_is_the_convolution(clips, images):
+    conv = clips["fp32"].model.visual.conv1
+    with torch.no_grad():
+        assert torch.allclose(clip_model._PatchEmbedding(conv)(images), conv(images), atol=1e-5)
+
+
 def test_text_embedding_and_view_scores_stay_fp32(clips, images):
     augment = AugmentConfig()
     reference = ClipGuidance(clips["fp32"], "a ball with a hat", augment)
