@@ -286,16 +286,26 @@ def _job(row: int, cells: dict, base: Path, defaults: argparse.Namespace, truth_
     return job
 
 
-def load_jobs(path: str | Path, defaults: argparse.Namespace) -> list[Job]:
+def default_options(argv=()) -> argparse.Namespace:
+    """``hl highlight``'s options parsed from ``argv``, e.g. ``default_options(["--clip", "ViT-B-32:openai"])``."""
+    from ..cli_common import ArgumentParser
+    from ..cli_options import add_highlight_options
+
+    parser = ArgumentParser(prog="hl batch")
+    add_highlight_options(parser)
+    return parser.parse_args(list(argv))
+
+
+def load_jobs(path: str | Path, defaults: argparse.Namespace | None = None) -> list[Job]:
     """Read and validate every row of the JOBS file at ``path``.
 
     Parameters
     ----------
     path : path
         A ``.csv`` or ``.jsonl`` file.
-    defaults : argparse.Namespace
-        The parsed ``hl highlight`` options (:func:`hl.cli_options.add_highlight_options`),
-        the defaults that each row's option columns override.
+    defaults : argparse.Namespace, optional
+        The parsed ``hl highlight`` options (:func:`default_options`), the
+        defaults that each row's option columns override (default: none given).
 
     Returns
     -------
@@ -309,6 +319,7 @@ def load_jobs(path: str | Path, defaults: argparse.Namespace) -> list[Job]:
         columns, missing files, bad values, duplicate ids.
     """
     path = Path(path)
+    defaults = defaults if defaults is not None else default_options()
     base = path.resolve().parent
     jobs: list[Job] = []
     seen: dict[str, int] = {}

@@ -7,6 +7,9 @@ the same bytes in and bytes out as on Ray, so both engines write the same
 files. A worker that dies (killed, out of memory, a crash in native code)
 is replaced and its job runs again, up to ``retries`` times, as Ray does.
 
+On a machine with GPUs, jobs that may use CUDA get one worker per GPU
+(``--workers auto``), each worker seeing only its own GPU.
+
 Workers sit in their own process group, so a terminal's Ctrl-C reaches only
 the driver, which forwards exactly one stop request per press
 (:meth:`LocalEngine.interrupt`); and they exit when the driver dies.
@@ -31,9 +34,18 @@ def available_cores() -> int:
         return os.cpu_count() or 1
 
 
-def auto_workers(n_jobs: int, cores: int) -> int:
-    """``--workers auto``: one worker per core, at most one per job."""
-    return max(1, min(n_jobs, cores))
+def visible_gpus() -> list[str]:
+    """The GPUs CUDA would use, found without importing torch: ``$CUDA_VISIBLE_DEVICES``, else the NVIDIA driver's."""
+    listed = os.environ.get("CUDA_VISIBLE_DEVICES")
+    if listed is not None:
+        return [g.strip() for g in listed.split(",") if g.strip() and g.strip() != "-1"]
+    folder = Path("/proc/driver/nvidia/gpus")
+    return [str(k) for k in range(len(list(folder.iterdir())))] if folder.is_dir() else []
+
+
+def auto_workers(n_jobs: int, cores: int, gpus: int = 0) -> int:
+    """``--workers auto``: one worker per GPU when jobs use GPUs, else one per core; at most one per job."""
+    return max(1, min(n_jobs, gpus or cores))
 
 
 @dataclass
@@ -48,6 +60,7 @@ class _Task:
 class _Worker:
     process: multiprocessing.Process
     conn: object
+    gpu: str | None
     task: _Task | None = None
 
 
@@ -61,8 +74,8 @@ class LocalEngine:
         How many times a job whose worker died is run again.
     """
 
-    def __init__(self, workers: int, retries: int):
-        self.size, self.retries = workers, retries
+    def __init__(self, workers: int, retries: int, gpus: list | None = None):
+        self.size, self.retries, self.gpus = workers, retries, list(gpus or [])
         self.description = f"local engine: {workers} worker process{'es' if workers != 1 else ''}"
         self._context = multiprocessing.get_context("spawn")
         self._workers: list[_Worker] = []
@@ -75,11 +88,13 @@ class LocalEngine:
         from .worker import local_worker_main
 
         parent, child = self._context.Pipe()
-        process = self._context.Process(target=local_worker_main, args=(child, os.getpid()), daemon=True,
+        used = [w.gpu for w in self._workers]
+        gpu = min(self.gpus, key=used.count) if self.gpus else None  # the least used GPU: one each, in turn
+        process = self._context.Process(target=local_worker_main, args=(child, os.getpid(), gpu), daemon=True,
                                         name="hl-batch-worker")
         process.start()
         child.close()
-        worker = _Worker(process, parent)
+        worker = _Worker(process, parent, gpu)
         self._workers.append(worker)
         return worker
 

@@ -2,7 +2,8 @@
 
 A task asks Ray for ``num_cpus`` = the job's torch threads and ``num_gpus`` =
 ``--gpus-per-job`` (0.5 packs two jobs on a GPU), so Ray places the jobs on
-the cluster's machines. The driver puts each mesh's bytes into Ray's object
+the cluster's machines; the driver keeps as many tasks in flight as the
+cluster's resources fit. The driver puts each mesh's bytes into Ray's object
 store once; the task runs :func:`hl.batch.worker.execute` and returns the
 run directory's files as bytes, which the driver installs under ROOT: no
 shared file system is needed, only hl installed on every node. When a worker
@@ -17,13 +18,17 @@ had not started yet return at once. The board also counts attempts per job.
 
 from __future__ import annotations
 
+import logging
 import os
 import signal
 import threading
+import time
 from collections import OrderedDict
 from pathlib import Path
 
 from ..errors import InputError
+
+log = logging.getLogger("hl")
 
 INSTALL_HINT = 'pip install -e ".[ray]" (or pip install "ray>=2.9")'
 #: How many meshes' bytes stay in the object store for jobs still to be submitted.
@@ -90,24 +95,27 @@ class RayEngine:
     Parameters
     ----------
     address : str or None
-        A cluster to join (``ray://...`` or ``HOST:PORT``, or ``auto``); None
-        joins ``$RAY_ADDRESS`` when set, else starts a local Ray instance. A
-        Ray session that this process already started is used as it is.
+        A cluster to join (``HOST:PORT``, ``ray://HOST:10001``, or ``auto`` for
+        the one ``ray start`` runs on this machine); None joins ``$RAY_ADDRESS``
+        when set, else starts a new local Ray instance. A Ray session that
+        this process already started is used as it is.
     retries : int
         ``max_retries`` of each task (runs after a worker or node died).
     gpus_per_job : float
         ``num_gpus`` of each task.
+    threads : int
+        ``num_cpus`` of each task (its torch threads).
     """
 
-    def __init__(self, address: str | None, retries: int, gpus_per_job: float):
+    def __init__(self, address: str | None, retries: int, gpus_per_job: float, threads: int = 1):
         ray = import_ray()
         self._ray = ray
         self._started_here = not ray.is_initialized()
         target = None
         if self._started_here:
             target = address or os.environ.get("RAY_ADDRESS") or None
-            try:
-                ray.init(address=target, include_dashboard=False, log_to_driver=False)
+            try:  # "local": a new instance, even where `ray start` left a cluster running (join it with auto)
+                ray.init(address=target or "local", include_dashboard=False, log_to_driver=False)
             except (ConnectionError, RuntimeError, ValueError) as exc:
                 first = (str(exc).strip().splitlines() or [type(exc).__name__])[0][:200]
                 raise InputError(f"--ray: could not connect to the Ray cluster at {target} ({first})") from None
@@ -115,15 +123,31 @@ class RayEngine:
         where = target or ("a local Ray instance" if self._started_here else "the running Ray session")
         self.description = (f"Ray engine: {where} ({resources.get('CPU', 0):g} CPUs, "
                             f"{resources.get('GPU', 0):g} GPUs)")
-        self.gpus_per_job = gpus_per_job
+        self.gpus_per_job, self.threads = gpus_per_job, threads
+        if gpus_per_job and not resources.get("GPU"):
+            log.warning("--gpus-per-job %g: the Ray cluster has no GPUs now; jobs wait until GPU nodes join",
+                        gpus_per_job)
+        self._capacity = (1, float("-inf"))
         self._board = ray.remote(num_cpus=0)(_Board).remote()
         self._task = ray.remote(max_retries=retries, retry_exceptions=False)(hl_batch_job)
         self._refs: dict = {}
         self._meshes: OrderedDict = OrderedDict()
         self._attempts: dict = {}
 
+    def capacity(self) -> int:
+        """How many jobs the cluster can run at once now (re-read every few seconds: clusters grow and shrink)."""
+        now = time.monotonic()
+        if now - self._capacity[1] > 5.0:
+            resources = self._ray.cluster_resources()
+            fits = [resources.get("CPU", 0.0) / self.threads]
+            if self.gpus_per_job:
+                fits.append(resources.get("GPU", 0.0) / self.gpus_per_job)
+            self._capacity = (max(1, int(min(fits) + 1e-9)), now)
+        return self._capacity[0]
+
     def has_room(self) -> bool:
-        return True  # Ray queues tasks until the cluster has the resources
+        """Submit no more than the cluster can start: a Ctrl-C then has no queue to drain."""
+        return len(self._refs) < self.capacity()
 
     def _mesh_ref(self, mesh: Path):
         if mesh not in self._meshes:
@@ -150,7 +174,9 @@ class RayEngine:
         ray = self._ray
         if not self._refs:
             return []
-        ready, _ = ray.wait(list(self._refs), num_returns=len(self._refs), timeout=timeout)
+        ready, rest = ray.wait(list(self._refs), num_returns=1, timeout=timeout)  # back as soon as one is done
+        if ready and rest:
+            ready += ray.wait(rest, num_returns=len(rest), timeout=0)[0]
         self._attempts = ray.get(self._board.attempts.remote())
         out = []
         for ref in ready:

@@ -28,6 +28,7 @@ import hashlib
 import json
 import logging
 import math
+import os
 import signal
 import sys
 import threading
@@ -126,30 +127,37 @@ def plan(jobs, store: Store, settings: dict, jobs_file: str = "JOBS") -> dict:
     return actions
 
 
-def _engine_settings(options: BatchOptions, n_jobs: int) -> tuple[int, int, str]:
-    """(workers, threads per job, description) for the plan."""
-    from .local import auto_workers, available_cores
+def _engine_settings(options: BatchOptions, jobs: list) -> tuple[int, int, list, str]:
+    """(workers, threads per job, GPUs to share out, description) for the plan."""
+    from .local import auto_workers, available_cores, visible_gpus
 
     if options.ray is not None:
         threads = options.threads or 1
-        where = "a local Ray instance (or $RAY_ADDRESS)" if options.ray == RAY_LOCAL else options.ray
+        where = options.ray
+        if options.ray == RAY_LOCAL:
+            joined = os.environ.get("RAY_ADDRESS")
+            where = f"the cluster at $RAY_ADDRESS ({joined})" if joined else "a local Ray instance"
         gpus = f", {options.gpus_per_job:g} GPU" if options.gpus_per_job else ""
-        return 0, threads, f"Ray on {where}: {threads} CPU{gpus} per job"
+        return 0, threads, [], f"Ray on {where}: {threads} CPU{gpus} per job"
     cores = available_cores()
-    workers = options.workers or auto_workers(n_jobs, cores)
+    # pin one GPU per worker only when every job lets its device be chosen (auto or cuda, not cpu or cuda:N)
+    gpus = visible_gpus() if jobs and all(j.config.device in ("auto", "cuda") for j in jobs) else []
+    workers = options.workers or auto_workers(len(jobs), cores, len(gpus))
     threads = options.threads or max(1, cores // workers)
-    return workers, threads, (f"local engine: {workers} worker process{'es' if workers != 1 else ''} "
-                              f"x {threads} torch thread{'s' if threads != 1 else ''}")
+    on_gpus = f", sharing {len(gpus)} GPU{'s' if len(gpus) != 1 else ''}" if gpus else ""
+    return workers, threads, gpus, (f"local engine: {workers} worker process{'es' if workers != 1 else ''} x "
+                                    f"{threads} torch thread{'s' if threads != 1 else ''}{on_gpus}")
 
 
-def _make_engine(options: BatchOptions, workers: int):
+def _make_engine(options: BatchOptions, workers: int, gpus: list):
     if options.ray is not None:
         from .ray_engine import RayEngine
 
-        return RayEngine(None if options.ray == RAY_LOCAL else options.ray, options.retries, options.gpus_per_job)
+        return RayEngine(None if options.ray == RAY_LOCAL else options.ray, options.retries, options.gpus_per_job,
+                         options.threads or 1)
     from .local import LocalEngine
 
-    return LocalEngine(workers, options.retries)
+    return LocalEngine(workers, options.retries, gpus)
 
 
 def _payload(job, action: str, store: Store, root_display: str) -> dict:
@@ -222,6 +230,7 @@ class _Batch:
         self.actions = {job_id: action for job_id, (action, _) in actions.items()}
         self.records = {job_id: record for job_id, (_, record) in actions.items() if record is not None}
         self.root_display = str(options.root)
+        self.submitted: dict[str, float] = {}
         self._table_written = 0.0
 
     # -- the results table ----------------------------------------------------------------------
@@ -261,8 +270,11 @@ class _Batch:
         previous = self.records.get(job_id) if self.actions[job_id] == "resume" else None
 
         def describe(folder: Path) -> dict:
+            turnaround = time.monotonic() - self.submitted.get(job_id, time.monotonic())
             record = {"id": job.id, "kind": job.kind, "row": job.row, "status": outcome["status"],
                       "seconds": round(outcome.get("seconds", 0.0) + (previous or {}).get("seconds", 0.0), 3),
+                      # time outside the job's own run: queueing, start-up, transfer of bytes, installing
+                      "overhead": round(max(0.0, turnaround - outcome.get("seconds", 0.0)), 3),
                       "attempts": outcome.get("attempts"), "error": outcome.get("error"),
                       "worker": outcome.get("worker"), "settings": self.settings[job.id]}
             if outcome["status"] != "failed":
@@ -325,7 +337,7 @@ def run_batch(jobs, options: BatchOptions, jobs_file: str = "JOBS") -> int:
     settings = {job.id: job_settings(job, hashes[job.mesh]) for job in jobs}
     actions = plan(jobs, store, settings, jobs_file)  # read-only: a conflict stops here, before ROOT is touched
     to_run = [job for job in jobs if actions[job.id][0] != "skip"]
-    workers, threads, description = _engine_settings(options, len(to_run))
+    workers, threads, gpus, description = _engine_settings(options, to_run)
     if options.dry_run:
         _print_plan(jobs, actions, description, options, jobs_file)
         return EXIT_DONE
@@ -340,7 +352,7 @@ def run_batch(jobs, options: BatchOptions, jobs_file: str = "JOBS") -> int:
         batch = _Batch(jobs, options, store, settings, actions)
         batch.refresh_scores()
         batch.write_table(force=True)
-        code, not_started = _run(batch, to_run, workers) if to_run else (EXIT_DONE, 0)
+        code, not_started = _run(batch, to_run, workers, gpus) if to_run else (EXIT_DONE, 0)
         batch.write_table(force=True)
         _print_summary(batch, not_started, code == EXIT_INTERRUPTED)
         if code == EXIT_INTERRUPTED:
@@ -351,7 +363,7 @@ def run_batch(jobs, options: BatchOptions, jobs_file: str = "JOBS") -> int:
         store.close()
 
 
-def _run(batch: _Batch, to_run: list, workers: int) -> tuple[int, int]:
+def _run(batch: _Batch, to_run: list, workers: int, gpus: list) -> tuple[int, int]:
     """The scheduling loop; returns (exit code so far, jobs never started)."""
     from tqdm.auto import tqdm
     from tqdm.contrib.logging import logging_redirect_tqdm
@@ -360,7 +372,7 @@ def _run(batch: _Batch, to_run: list, workers: int) -> tuple[int, int]:
     pending = deque(to_run)
     level, stopping, interrupted = 0, False, False
     counts = {"done": 0, "failed": 0, "interrupted": 0}
-    engine = _make_engine(options, workers)
+    engine = _make_engine(options, workers, gpus)
     if options.ray is not None:
         log.info("%s", engine.description)
     bar = tqdm(total=len(to_run), desc="batch", unit="job", disable=not options.progress, dynamic_ncols=True,
@@ -382,6 +394,7 @@ def _run(batch: _Batch, to_run: list, workers: int) -> tuple[int, int]:
                     job = pending.popleft()
                     payload = _payload(job, batch.actions[job.id], batch.store, batch.root_display)
                     engine.submit(job.id, payload, job.mesh, job.config.threads)
+                    batch.submitted[job.id] = time.monotonic()
                 for job_id, outcome in engine.wait(0.5):
                     if outcome["status"] == "not started":
                         pending.appendleft(batch.by_id[job_id])

@@ -227,10 +227,15 @@ def _exit_with_parent(parent: int) -> None:
     threading.Thread(target=watch, name="hl-batch-parent-watch", daemon=True).start()
 
 
-def local_worker_main(conn, parent: int) -> None:
-    """Body of a local worker process: run the jobs that arrive on ``conn`` until told to stop (None)."""
+def local_worker_main(conn, parent: int, gpu: str | None = None) -> None:
+    """Body of a local worker process: run the jobs that arrive on ``conn`` until told to stop (None).
+
+    ``gpu``: the one GPU this worker may use (before torch is imported, CUDA is told to see only it).
+    """
     if hasattr(os, "setpgrp"):
         os.setpgrp()  # a terminal's Ctrl-C reaches the driver only; it forwards one request per press
+    if gpu is not None:
+        os.environ["CUDA_VISIBLE_DEVICES"] = gpu
     _exit_with_parent(parent)
     import hl.highlighter  # noqa: F401  (torch and friends load now, while the driver plans, not in a job's time)
 

@@ -6,6 +6,7 @@ import argparse
 import json
 import math
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -231,3 +232,30 @@ def test_label_files_in_every_format(tmp_path):
     np.save(tmp_path / "e.npy", labels.astype(np.float32))
     with pytest.raises(InputError, match="expected a 1-D integer array"):
         read_labels(tmp_path / "e.npy")
+
+
+def test_airplane_manifest_is_a_valid_jobs_file(tmp_path):
+    import importlib.util
+
+    from ..conftest import shared_data
+
+    folder = shared_data("labelled", "airplanes")
+    script = Path(__file__).resolve().parents[2] / "benchmarks" / "make_airplane_jobs.py"
+    spec = importlib.util.spec_from_file_location("make_airplane_jobs", script)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    names = json.loads((folder / "label_names.json").read_text())
+    present = {m.stem: np.unique(np.loadtxt(m.with_suffix(".face_labels.txt"), dtype=int))
+               for m in folder.glob("model*.off")}
+
+    assert module.main(["-o", str(tmp_path / "parts.jsonl"), "--data", str(folder)]) == 0
+    jobs = load_jobs(tmp_path / "parts.jsonl", _defaults())
+    assert len(jobs) == sum(len(p) for p in present.values())
+    wing = next(j for j in jobs if j.id == "model61-wing")
+    assert (wing.kind, wing.object, wing.regions, wing.truth_labels) == ("highlight", "airplane", ["wing"], [1])
+    assert names["1"] == "airplane_wing" and wing.config.up == "z"  # model61 is flattest along z
+
+    assert module.main(["-o", str(tmp_path / "seg.jsonl"), "--data", str(folder), "--segmentation"]) == 0
+    jobs = load_jobs(tmp_path / "seg.jsonl", _defaults())
+    assert len(jobs) == len(present) and all(j.kind == "regions" for j in jobs)
+    assert all(j.truth_labels == list(present[j.mesh.stem]) for j in jobs)

@@ -12,6 +12,9 @@ import csv
 import json
 import os
 import signal
+import socket
+import subprocess
+import sys
 import threading
 import time
 from pathlib import Path
@@ -162,7 +165,7 @@ def test_running_again_skips_done_jobs_and_retries_failed_ones(local_root, input
 @pytest.fixture(scope="module")
 def ray_session():
     ray = pytest.importorskip("ray")
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    ray.init(address="local", num_cpus=2, include_dashboard=False, log_to_driver=False)
     yield ray
     ray.shutdown()
 
@@ -232,3 +235,37 @@ def test_a_killed_ray_task_is_retried(ray_session, local_root, inputs, tmp_path)
     assert record["status"] == "done" and record["attempts"] == 2
     assert not record["worker"].endswith(f":{killed[0]}")
     assert_same_run(tmp_path / "out" / "top", local_root / "top")
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.mark.skipif(not (Path(sys.executable).parent / "ray").is_file(), reason="needs the ray command")
+def test_joining_a_running_cluster_through_ray_address(local_root, inputs, tmp_path):
+    pytest.importorskip("ray")
+    port = _free_port()
+    head = subprocess.Popen([str(Path(sys.executable).parent / "ray"), "start", "--head", "--port", str(port),
+                             "--num-cpus", "1", "--include-dashboard", "false", "--block"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline:  # until the head's GCS listens
+            with socket.socket() as s:
+                if s.connect_ex(("127.0.0.1", port)) == 0:
+                    break
+            time.sleep(0.2)
+        jobs = tmp_path / "jobs.csv"
+        jobs.write_text("id,mesh,object,region,seed\n" f"top,{inputs / 'ball.obj'},ball,top,0\n")
+        env = dict(os.environ, HF_HUB_OFFLINE="1", RAY_ADDRESS=f"127.0.0.1:{port}")
+        done = subprocess.run([sys.executable, "-m", "hl.cli", "batch", str(jobs), "-o", str(tmp_path / "out"),
+                               "--ray", "--threads", "1", *TINY], env=env, capture_output=True, text=True,
+                              timeout=300)
+        assert done.returncode == 0, done.stderr
+        assert f"Ray engine: 127.0.0.1:{port} (1 CPUs" in done.stderr
+        assert_same_run(tmp_path / "out" / "top", local_root / "top")
+    finally:
+        head.terminate()  # `ray start --block` stops the cluster it started
+        head.wait(timeout=60)
