@@ -110,7 +110,9 @@ def run(args) -> int:
         raise InputError("nothing to refine: give --include/--exclude vertex ids or --include-points/"
                          "--exclude-points")
     if not Path(args.run).is_dir():
-        raise InputError(f"{args.run}: no such run directory")
+        what = "is a file, not a run directory (make one with hl highlight)" if Path(args.run).exists() \
+            else "no such run directory"
+        raise InputError(f"{args.run}: {what}")
     out = Path(args.output) if args.output else refined_run_dir(args.run)
     options = {name: getattr(args, name) for name in ("radius", "strength", "hold", "lr", "seed", "device")
                if getattr(args, name) is not None}

@@ -32,7 +32,10 @@ def check_vertex_ids(ids, n_vertices: int, what: str = "vertex ids") -> np.ndarr
     -------
     (k,) int64, sorted, without repeats.
     """
-    values = np.asarray(list(ids) if not isinstance(ids, np.ndarray) else ids)
+    try:
+        values = np.atleast_1d(np.asarray(ids))
+    except (TypeError, ValueError):
+        raise InputError(f"{what}: expected a flat list of vertex ids") from None
     if values.size == 0:
         return np.zeros(0, np.int64)
     if values.ndim != 1:

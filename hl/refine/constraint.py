@@ -30,6 +30,8 @@ from .neighbourhood import ClickTargets
 #: (up to MAX_BOOST): a penalty method, so that every click is obeyed in the end.
 BOOST_GROWTH = 1.05
 MAX_BOOST = 1e4
+#: Held vertices drawn each iteration for the hold term (a random sample keeps big meshes cheap).
+HOLD_SAMPLES = 4096
 
 
 class NoGuidance:
@@ -75,7 +77,7 @@ class ClickConstraint:
     """
 
     def __init__(self, guidance: Guidance, mlp: torch.nn.Module, V_unit: np.ndarray, targets: ClickTargets,
-                 strength: float, hold: float, hold_samples: int = 4096):
+                 strength: float, hold: float, hold_samples: int = HOLD_SAMPLES):
         device = next(mlp.parameters()).device
         self.guidance, self.mlp = guidance, mlp
         self.strength, self.hold, self.hold_samples = float(strength), float(hold), int(hold_samples)
@@ -100,7 +102,8 @@ class ClickConstraint:
         z = logit(self.mlp, self.points)
         bce = torch.nn.functional.binary_cross_entropy_with_logits(z, self.targets, reduction="none")
         with torch.no_grad():  # a clicked vertex on the wrong side weighs more every iteration until obeyed
-            wrong = self.clicked & ((z >= 0) != (self.targets > 0.5))
+            side = torch.where(self.targets > 0.5, z, -z)  # > 0: obeyed
+            wrong = self.clicked & (side < 0)
             self.boost = torch.where(wrong, (self.boost * BOOST_GROWTH).clamp(max=MAX_BOOST), self.boost)
         return (self.boost * self.weights * bce).sum() / self.weights.sum()
 

@@ -202,6 +202,9 @@ def _check_output(run_dir: Path, src: Source, overwrite: bool) -> None:
         if out == old or old in out.parents:
             raise InputError(f"{run_dir}: a refinement writes a new run directory; choose one outside the "
                              f"source run {src.run_dir} (it is never modified)")
+    if run_dir.is_dir() and not overwrite and any(run_dir.iterdir()):
+        raise InputError(f"{run_dir}: run directory is not empty (choose another, or pass --overwrite / "
+                         f"overwrite=True to replace it)")
     prepare_run_dir(run_dir, overwrite=overwrite, create=False)
 
 
@@ -263,6 +266,8 @@ def refine(source, include=(), exclude=(), *, include_points=None, exclude_point
     if unknown:
         raise InputError(f"refine: unknown option(s) {', '.join(unknown)} (known: {', '.join(sorted(names))})")
     settings = RefineConfig(iterations=iterations, **options).validate()
+    if not any(_given(c) for c in (include, exclude, include_points, exclude_points)):
+        raise InputError("nothing to refine: mark at least one vertex in (include) or out (exclude)")
     src = load_source(source)
     n = src.mesh.n_vertices
     new_in = np.union1d(check_vertex_ids(include, n, "include"),
@@ -271,8 +276,6 @@ def refine(source, include=(), exclude=(), *, include_points=None, exclude_point
     new_out = np.union1d(check_vertex_ids(exclude, n, "exclude"),
                          snap_to_vertices(exclude_points, src.mesh.V, "exclude points")
                          if exclude_points is not None else [])
-    if new_in.size + new_out.size == 0:
-        raise InputError("nothing to refine: mark at least one vertex in (include) or out (exclude)")
     earlier = _earlier_clicks(src.field, n) if settings.keep_clicks else None
     clicks_in, clicks_out = merge_clicks(new_in.astype(np.int64), new_out.astype(np.int64), earlier)
     if run_dir is not None:  # checked before anything heavy loads, written only once it has
@@ -318,6 +321,16 @@ def refine(source, include=(), exclude=(), *, include_points=None, exclude_point
         runs.write_run(run_dir, result, highlighter, complete=True)
     _report_disobeyed(result, clicks_in, clicks_out)
     return result
+
+
+def _given(clicks) -> bool:
+    """Whether a click list (ids or points, any nesting) holds anything; malformed ones are checked later."""
+    if clicks is None:
+        return False
+    try:
+        return len(clicks) > 0
+    except TypeError:  # a bare number
+        return True
 
 
 def _same_frame(a, b) -> bool:

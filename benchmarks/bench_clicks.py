@@ -1,0 +1,184 @@
+"""Refinement by clicks, measured without CLIP weights (the TargetGuidance way).
+
+For each labelled mesh in ../shared/data/labelled (PSB Human: a segment of
+annotator 0; L-PSB airplanes: the wings) a field is fitted through the
+renderer (TargetGuidance) to a WRONG region, then corrected by simulated
+clicks, one at a time, following iSeg's protocol: each click goes to the
+worst-misclassified vertex, the misclassified vertex farthest (geodesically,
+along edges) from every correctly classified one, i.e. the middle of the
+largest error region, and says what the truth is there ("in" or "out").
+After each click ``hl.refine`` continues from the previous result with all
+clicks so far and the default settings. The table gives the vertex IoU
+(p >= 0.5) to the true part after 0, 1, 3, 5 and 10 clicks.
+
+Wrong starts (``--start``):
+
+``neighbour``  the adjacent part that shares the longest boundary with the true part
+``grown``      the true part dilated by a geodesic distance of 5% of the bounding-box diagonal
+``shrunk``     the true part eroded by the same distance
+
+Guidance during refinement (``--guidance``): ``run`` keeps the run's own
+wrong TargetGuidance (what a CLIP run that got the region wrong would do:
+the guidance keeps pulling to its belief; the clicks must win against it),
+``none`` refines with the clicks and hold term alone.
+
+    python benchmarks/bench_clicks.py --data human --start grown --limit 2
+    python benchmarks/bench_clicks.py --data airplanes --start neighbour --limit 2 --guidance none
+
+Each invocation prints one table; run several (they take minutes each on a CPU).
+"""
+
+from __future__ import annotations
+
+import argparse
+import gzip
+import logging
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).parent))
+from common import print_table  # noqa: E402
+from target_recovery import face_part_to_vertices  # noqa: E402
+
+DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "labelled"
+REPORT_AT = (1, 3, 5, 10)
+STARTS = ("neighbour", "grown", "shrunk")
+#: Dilation / erosion distance of the grown and shrunk starts, share of the bounding-box diagonal.
+MARGIN = 0.05
+
+
+def cases(data: str):
+    """(name, mesh path, face labels, true part id) per labelled mesh of ``data``."""
+    if data == "human":
+        human = DATA / "psb" / "Human"
+        for mesh in sorted(human.glob("*.off"), key=lambda p: int(p.stem)):
+            seg = human / "seg_benchmark_human" / mesh.stem / f"{mesh.stem}_0.seg.gz"
+            if seg.exists():
+                with gzip.open(seg, "rt") as f:
+                    labels = np.array(f.read().split(), dtype=np.int64)
+                yield f"PSB Human {mesh.stem}", mesh, labels, int(np.argsort(np.bincount(labels))[-2])
+    else:
+        planes = DATA / "airplanes"
+        for mesh in sorted(planes.glob("*.off"), key=lambda p: int(p.stem[5:])):
+            labels = np.loadtxt(planes / f"{mesh.stem}.face_labels.txt", dtype=np.int64)
+            yield f"airplane {mesh.stem} wings", mesh, labels, 1
+
+
+def neighbour_part(F: np.ndarray, labels: np.ndarray, part: int) -> int:
+    """The part that shares the most edges with ``part`` (faces sharing an edge, different labels)."""
+    import trimesh
+
+    adjacency = trimesh.graph.face_adjacency(F)
+    a, b = labels[adjacency[:, 0]], labels[adjacency[:, 1]]
+    other = np.concatenate([b[a == part], a[b == part]])
+    other = other[other != part]
+    return int(np.bincount(other).argmax())
+
+
+def geodesic_from(V, F, sources: np.ndarray) -> np.ndarray:
+    """(n,) distance along edges to the nearest of ``sources`` (bool (n,) mask)."""
+    from scipy.sparse.csgraph import dijkstra
+
+    from hl.refine.neighbourhood import edge_graph
+
+    if not sources.any():
+        return np.full(len(V), np.inf)
+    return dijkstra(edge_graph(V, F), directed=False, indices=np.flatnonzero(sources), min_only=True)
+
+
+def wrong_start(V, F, labels, part, truth, start: str) -> np.ndarray:
+    """(n,) float32 target of the wrong region."""
+    diagonal = float(np.linalg.norm(V.max(axis=0) - V.min(axis=0)))
+    if start == "neighbour":
+        return face_part_to_vertices(F, labels == neighbour_part(F, labels, part), len(V))
+    if start == "grown":
+        return (geodesic_from(V, F, truth) <= MARGIN * diagonal).astype(np.float32)
+    return (geodesic_from(V, F, ~truth) > MARGIN * diagonal).astype(np.float32)
+
+
+def next_click(V, F, mask: np.ndarray, truth: np.ndarray) -> tuple[int, bool] | None:
+    """iSeg's click: the misclassified vertex farthest from every correct one, and its true label."""
+    wrong = mask != truth
+    if not wrong.any():
+        return None
+    depth = geodesic_from(V, F, ~wrong)
+    depth[~wrong] = -1
+    vertex = int(np.argmax(depth))
+    return vertex, bool(truth[vertex])
+
+
+def iou(mask, truth) -> float:
+    return float((mask & truth).sum() / max((mask | truth).sum(), 1))
+
+
+def run_case(mesh, labels, part, start, guidance_choice, fit_iterations, refine_iterations):
+    import hl
+    from hl.guidance import TargetGuidance
+
+    truth = face_part_to_vertices(mesh.F, labels == part, mesh.n_vertices) > 0.5
+    wrong = wrong_start(mesh.V, mesh.F, labels, part, truth, start)
+    config = hl.preset("paper", object="object", region="part")  # the prompt is unused by TargetGuidance
+    config.optim.iterations = fit_iterations
+    config.optim.lr = 2e-3
+    config.views.bank_size = 64
+    config.views.primary_view = (0.0, 0.0)
+    config.render.resolution = 128
+    result = hl.highlight(mesh, config=config, guidance=TargetGuidance(wrong), progress=False)
+    scores, seconds = {0: iou(result.mask, truth)}, []
+    for k in range(1, max(REPORT_AT) + 1):
+        click = next_click(mesh.V, mesh.F, result.mask, truth)
+        if click is None:  # perfect already: later clicks change nothing
+            scores[k] = scores[k - 1]
+            continue
+        vertex, inside = click
+        guidance = TargetGuidance(wrong) if guidance_choice == "run" else "none"
+        begin = time.perf_counter()
+        result = hl.refine(result, include=[vertex] if inside else [], exclude=[] if inside else [vertex],
+                           iterations=refine_iterations, guidance=guidance, progress=False)
+        seconds.append(time.perf_counter() - begin)
+        scores[k] = iou(result.mask, truth)
+    clicks = result.field.meta["clicks"]
+    obeyed = (result.probabilities[clicks["include"]] >= 0.5).sum() + (result.probabilities[clicks["exclude"]] < 0.5).sum()
+    return truth, wrong, scores, seconds, int(obeyed), len(clicks["include"]) + len(clicks["exclude"])
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--data", choices=("human", "airplanes"), default="human")
+    parser.add_argument("--start", choices=STARTS, default="neighbour")
+    parser.add_argument("--guidance", choices=("run", "none"), default="run")
+    parser.add_argument("--limit", type=int, default=2, help="meshes (default 2)")
+    parser.add_argument("--skip", type=int, default=0, help="skip this many meshes first")
+    parser.add_argument("--fit-iterations", type=int, default=300)
+    parser.add_argument("--iterations", type=int, default=200, help="refinement iterations per click (default 200)")
+    args = parser.parse_args()
+    if not DATA.exists():
+        raise SystemExit(f"no labelled data at {DATA}")
+    import hl
+
+    logging.getLogger("hl").setLevel(logging.ERROR)
+    rows = []
+    for name, path, labels, part in list(cases(args.data))[args.skip:args.skip + args.limit]:
+        mesh = hl.load_mesh(path)
+        truth, wrong, scores, seconds, obeyed, total = run_case(mesh, labels, part, args.start, args.guidance,
+                                                                args.fit_iterations, args.iterations)
+        row = {"mesh": name, "vertices": mesh.n_vertices, "part share": float(truth.mean()),
+               "wrong region IoU": iou(wrong > 0.5, truth)}
+        row.update({f"{k} click{'s' if k != 1 else ''}": scores[k] for k in (0,) + REPORT_AT})
+        row["clicks obeyed"] = f"{obeyed}/{total}"
+        row["s per click"] = float(np.median(seconds)) if seconds else 0.0
+        rows.append(row)
+        print(f"{name}: " + ", ".join(f"{k} {v:.3f}" for k, v in scores.items()), file=sys.stderr, flush=True)
+    mean = {k: (float(np.mean([r[k] for r in rows])) if isinstance(rows[0][k], (int, float)) else "mean")
+            for k in rows[0]}
+    mean["clicks obeyed"] = f"{sum(int(r['clicks obeyed'].split('/')[0]) for r in rows)}/" \
+                            f"{sum(int(r['clicks obeyed'].split('/')[1]) for r in rows)}"
+    print_table(rows + [mean], f"Vertex IoU to the true part after k clicks ({args.data}, start: {args.start}, "
+                               f"guidance: {args.guidance}, {args.iterations} iterations per click)")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,155 @@
+"""hl.refine / hl refine: clicks are obeyed, the source run is untouched, the new run is an ordinary run."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import trimesh
+
+import hl
+from hl.cli import main as hl_main
+from hl.guidance import TargetGuidance
+from hl.refine.neighbourhood import click_targets
+
+TINY = ["--clip", "hl-tiny:random", "--no-progress", "--device", "cpu", "--bank-size", "16"]
+
+
+def tree(folder: Path) -> dict:
+    """Every path under ``folder`` with its bytes (files) or None (folders)."""
+    return {p.relative_to(folder).as_posix(): (p.read_bytes() if p.is_file() else None)
+            for p in sorted(folder.rglob("*"))}
+
+
+@pytest.fixture(scope="module")
+def capsule():
+    """A z-up capsule (578 vertices) and a target region: its top cap."""
+    m = trimesh.creation.capsule(height=1.2, radius=0.4, count=[24, 24])
+    V, F = np.asarray(m.vertices), np.asarray(m.faces, dtype=np.int64)
+    return V, F, (V[:, 2] > 0.35).astype(np.float32)
+
+
+@pytest.fixture(scope="module")
+def target_run(capsule, tmp_path_factory):
+    """A run directory fitted with TargetGuidance to the top cap (small and fast)."""
+    V, F, target = capsule
+    config = hl.preset("paper", object="capsule", region="top")
+    config.up = "z"
+    config.optim.iterations = 150
+    config.optim.lr = 2e-3
+    config.views.bank_size = 16
+    config.views.primary_view = (0.0, 0.0)
+    config.render.resolution = 64
+    run_dir = tmp_path_factory.mktemp("runs") / "capsule-top"
+    result = hl.highlight((V, F), config=config, guidance=TargetGuidance(target), run_dir=run_dir, progress=False)
+    assert result.mask.sum() == (target > 0.5).sum()  # the start is right; the clicks below make it wrong
+    return run_dir
+
+
+def clicks_for(V):
+    """Two "in" clicks on the side (outside the cap) and two "out" clicks on the cap."""
+    side = np.argsort(np.abs(V[:, 2]) + np.abs(V[:, 0] - 0.4))[:2]
+    cap = np.argsort(-V[:, 2] + np.abs(V[:, 0]))[:2]
+    return [int(i) for i in side], [int(i) for i in cap]
+
+
+def obeyed(p, include, exclude):
+    return bool(np.all(p[include] >= 0.5) and np.all(p[exclude] < 0.5))
+
+
+def test_refine_obeys_clicks_writes_a_new_run_and_leaves_the_source_untouched(capsule, target_run, tmp_path):
+    V, F, target = capsule
+    include, exclude = clicks_for(V)
+    before = tree(target_run)
+    calls = []
+    out = tmp_path / "refined"
+    result = hl.refine(target_run, include, exclude, guidance=TargetGuidance(target), run_dir=out, progress=False,
+                       callback=lambda done, total: calls.append((done, total)))
+    assert obeyed(result.probabilities, include, exclude)
+    assert tree(target_run) == before  # byte for byte
+    assert calls[0] == (1, 200) and calls[-1] == (200, 200) and len(calls) == 200
+    # an ordinary run directory: what hl-edit --run, hl-segment --runs and hl view read
+    hm = hl.load_run(out)
+    np.testing.assert_array_equal(hm.p, result.probabilities)
+    np.testing.assert_allclose(hm.field.query(V), result.probabilities, atol=1e-6)
+    record = json.loads((out / "run.json").read_text())
+    assert record["status"] == "complete" and record["iterations_done"] == 200
+    assert record["refined_from"]["run"] == str(target_run.resolve())
+    assert record["clicks"]["include"] == sorted(include) and record["clicks"]["exclude"] == sorted(exclude)
+    assert json.loads((out / "field.json").read_text())["meta"]["clicks"]["include"] == sorted(include)
+    for name in ("renders/final.png", "renders/progress.png", "loss.png", "log.csv", "highlight.ply"):
+        assert (out / name).is_file()
+
+
+def test_the_hold_term_keeps_the_field_where_it_was_away_from_the_clicks(capsule, target_run):
+    V, F, _ = capsule
+    include, exclude = clicks_for(V)
+    source = hl.load_run(target_run)
+    far = click_targets(V, F, np.array(include), np.array(exclude), radius=0.03).hold == 1
+    held = hl.refine(target_run, include, exclude, guidance="none", progress=False)
+    loose = hl.refine(target_run, include, exclude, guidance="none", progress=False, hold=0.0)
+    assert obeyed(held.probabilities, include, exclude)
+    assert (held.mask[far] == source.mask[far]).mean() >= 0.98
+    # without it the optimiser obeys the clicks by moving the whole field
+    assert (loose.mask[far] == source.mask[far]).mean() < 0.9
+
+
+def test_refining_a_refined_result_keeps_the_earlier_clicks(capsule, target_run):
+    V, _, _ = capsule
+    include, exclude = clicks_for(V)
+    first = hl.refine(target_run, include[:1], exclude[:1], guidance="none", progress=False)
+    # points snap to vertices; a new click replaces an earlier opposite one on the same vertex
+    second = hl.refine(first, include_points=V[include[1:]] * 1.0001, exclude_points=V[exclude[1:]],
+                       guidance="none", progress=False)
+    clicks = second.field.meta["clicks"]
+    assert clicks["include"] == sorted(include) and clicks["exclude"] == sorted(exclude)
+    assert obeyed(second.probabilities, include, exclude)
+    assert second.field.meta["refined_from"]["run"] is None  # came from a Highlight in memory
+    flipped = hl.refine(second, include=exclude[:1], guidance="none", progress=False, keep_clicks=True)
+    assert exclude[0] in flipped.field.meta["clicks"]["include"]
+    assert exclude[0] not in flipped.field.meta["clicks"]["exclude"]
+
+
+def test_hl_refine_cli_with_the_tiny_random_clip(tmp_path, capsys):
+    mesh = tmp_path / "ball.obj"
+    trimesh.creation.icosphere(subdivisions=3).export(mesh)
+    source = tmp_path / "ball-top"
+    assert hl_main(["highlight", str(mesh), "--object", "ball", "--region", "top", "--iterations", "2",
+                    "-o", str(source), *TINY]) == 0
+    p = np.load(source / "probabilities.npy")
+    include, exclude = np.argsort(p)[:2].tolist(), np.argsort(p)[-2:].tolist()  # the most wrong possible
+    before = tree(source)
+    capsys.readouterr()
+    code = hl_main(["refine", str(source), "--include", ",".join(map(str, include)), "--exclude",
+                    str(exclude[0]), "--exclude", str(exclude[1]), "--iterations", "150", "--no-progress"])
+    out = tmp_path / "ball-top-refined-1"
+    assert code == 0, capsys.readouterr().err
+    assert "4 of 4 clicks obeyed" in capsys.readouterr().out
+    assert tree(source) == before
+    refined = hl.load_run(out)
+    assert obeyed(refined.p, include, exclude)
+    config = json.loads((out / "config.json").read_text())
+    assert config["clip"] == "hl-tiny:random" and config["optim"]["iterations"] == 150
+    assert refined.field.meta["guidance"] == "clip"  # refined with the run's own CLIP guidance
+    # the next refinement's default name does not overwrite this one
+    assert hl.refine.refined_run_dir(source).name == "ball-top-refined-2"
+
+
+def test_cli_on_a_target_guidance_run_says_it_refines_with_the_clicks_alone(capsule, target_run, tmp_path, capsys):
+    V, _, _ = capsule
+    include, exclude = clicks_for(V)
+    capsys.readouterr()
+    code = hl_main(["refine", str(target_run), "--include", ",".join(map(str, include)),
+                    "--exclude", ",".join(map(str, exclude)), "-o", str(tmp_path / "r"), "--no-progress"])
+    err = capsys.readouterr().err
+    assert code == 0
+    assert "fitted with target guidance, which cannot be rebuilt" in err and "clicks and the hold term alone" in err
+    assert obeyed(hl.load_run(tmp_path / "r").p, include, exclude)
+
+
+def test_hl_refine_stays_callable_after_its_submodules_are_imported():
+    import hl.refine.cli  # noqa: F401  (binds the package to the name hl.refine)
+
+    assert callable(hl.refine)
+    with pytest.raises(hl.InputError, match="nothing to refine"):
+        hl.refine(Path(__file__).parent, include=[])
