@@ -7,7 +7,10 @@ that come from the region(s). How a stylized mesh becomes a layer depends on
 what it is, told apart automatically and logged:
 
 1. **same vertices, same faces** (what Text2Mesh writes): the layer is the
-   stylized mesh itself: positions, colours, texture and UVs, exactly.
+   stylized mesh itself: positions, colours, texture and UVs, exactly. Also
+   when only the faces are the same, in the same order, and the vertices are
+   numbered otherwise (a GLB split at its texture seams and the OBJ it came
+   from): positions go through the face corners, colours to the corners.
 2. **another meshing of the same object** (stylizers often subdivide or
    remesh first): each MESH vertex goes to the closest point of the
    stylized surface (libigl AABB), and takes the colour there (barycentric;
@@ -68,7 +71,7 @@ class Layer:
     look : Look
         On MESH's faces.
     form : str
-        ``"input"``, ``"same vertices"`` or ``"another meshing"``.
+        ``"input"``, ``"same vertices"``, ``"same faces"`` or ``"another meshing"``.
     """
 
     name: str
@@ -114,6 +117,14 @@ def layer_of(V: np.ndarray, F: np.ndarray, styled: "StyledMesh", max_distance: f
         log.info("%s: %s has the input's vertices and faces (same order): blended per vertex%s", what,
                  styled.name, "; its texture texel by texel" if styled.look.kind == "texture" else "")
         return Layer(styled.name, styled.V, styled.look, "same vertices")
+    positions = _through_the_faces(V, F, styled, 1e-9 * diag)
+    if positions is not None:
+        moved = np.linalg.norm(positions - V, axis=1)
+        _check_fit(styled, [("of its vertices lie", "from the input's", moved)], limit, diag, max_distance, len(V))
+        log.info("%s: %s has the input's faces in the same order, its %d vertices indexed otherwise than the "
+                 "input's %d (e.g. split at texture seams): blended per vertex%s", what, styled.name,
+                 len(styled.V), len(V), "; its texture texel by texel" if styled.look.kind == "texture" else "")
+        return Layer(styled.name, positions, _per_face(styled.look, styled.F), "same faces")
     squared, fid, bary = closest_points(styled.V, styled.F, V)
     back, _, _ = closest_points(V, F, styled.V)
     _check_fit(styled, [("of the input's vertices lie", "from its surface", np.sqrt(squared)),
@@ -127,6 +138,33 @@ def layer_of(V: np.ndarray, F: np.ndarray, styled: "StyledMesh", max_distance: f
              100 * float(np.sqrt(squared).max()) / diag, styled.look.describe(),
              " (texture sampled into vertex colours)" if styled.look.kind == "texture" else "")
     return Layer(styled.name, positions, Look(vertex_colors=colors), "another meshing")
+
+
+def _through_the_faces(V: np.ndarray, F: np.ndarray, styled: "StyledMesh", tol: float) -> np.ndarray | None:
+    """Where each input vertex goes when ``styled`` has the input's faces in the same order but numbers its
+    vertices otherwise (a GLB split at its seams and the OBJ it came from): (n, 3), or None when the
+    corners of one input vertex do not all land on one point."""
+    if len(styled.F) != len(F):
+        return None
+    corners = styled.V[styled.F].reshape(-1, 3)
+    first = np.full(len(V), -1, dtype=np.int64)
+    first[F.ravel()[::-1]] = np.arange(len(corners))[::-1]  # the first corner of each vertex
+    positions = V.copy()                                     # vertices no face uses stay where they are
+    used = first >= 0
+    positions[used] = corners[first[used]]
+    if np.abs(corners - positions[F.ravel()]).max() > tol:
+        return None
+    return positions
+
+
+def _per_face(look: Look, F: np.ndarray) -> Look:
+    """``look`` of a mesh with faces ``F``, moved onto another mesh with the same faces (texture and UVs are
+    per face already; colours go to the face corners)."""
+    if look.kind == "texture":
+        return Look(texture=look.texture, uv=look.uv, uv_faces=look.uv_faces)
+    if look.kind == "gray":
+        return Look(uv=look.uv, uv_faces=look.uv_faces)
+    return Look(corner_colors=look.corner_rgb(F), uv=look.uv, uv_faces=look.uv_faces)
 
 
 def _check_fit(styled: "StyledMesh", distances, limit: float, diag: float, max_distance: float, n: int) -> None:
@@ -227,10 +265,11 @@ def _atlas_layer(layers: list[Layer]) -> Layer | None:
 
 
 def _shares_atlas(layer: Layer, atlas: Layer) -> bool:
-    """True when ``layer``'s texture is drawn on the same UVs at the same size as ``atlas``'s."""
+    """True when ``layer``'s texture is drawn on the same UVs (to a thousandth of a texel: glTF keeps
+    float32) at the same size as ``atlas``'s."""
     look, ref = layer.look, atlas.look
     return (look.kind == "texture" and look.texture.shape == ref.texture.shape
-            and np.allclose(look.corner_uv(), ref.corner_uv(), rtol=0, atol=1e-9))
+            and np.allclose(look.corner_uv(), ref.corner_uv(), rtol=0, atol=1e-3 / max(ref.texture.shape[:2])))
 
 
 def _blend_texels(F, layers: list[Layer], atlas: Layer, texel_weights) -> Look:

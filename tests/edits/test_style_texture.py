@@ -175,3 +175,25 @@ def test_the_bunny_that_pymeshlab_ships(tmp_path):
     reread = load_styled(tmp_path / "bunny.obj")
     np.testing.assert_array_equal(reread.V, out.V)                 # OBJ keeps the vertex order and every digit
     np.testing.assert_array_equal(reread.look.uv_faces, out.look.uv_faces)
+
+
+def test_the_same_faces_numbered_otherwise_still_blend_in_texture_space(textured, tmp_path, caplog):
+    """STYLED is the GLB of a textured OBJ (vertices split at its seams): same faces, same order, other
+    vertex numbering. It is used per face, so the texture blend stays texel by texel, both ways round."""
+    from edits.styled import load_styled
+
+    base, styled = _inputs(textured, lambda i: i >= 0)
+    styled.save(tmp_path / "style.glb")
+    glb = load_styled(tmp_path / "style.glb")
+    assert len(glb.V) > len(base.V)
+    with caplog.at_level(logging.INFO, logger="edits"):
+        one = style(base, glb)
+    assert "has the input's faces in the same order" in caplog.text
+    np.testing.assert_array_equal(one.look.texture, glb.look.texture)
+    np.testing.assert_array_equal(one.V[base.F], glb.V[glb.F])               # every corner where STYLED has it
+    zero = style(base.replace(p=np.zeros(len(base.V), np.float32)), glb)
+    np.testing.assert_array_equal(zero.look.texture, base.look.texture)
+    np.testing.assert_array_equal(zero.V, base.V)
+    split_base = StyledHighlightedMesh(glb.V, glb.F, np.ones(len(glb.V), np.float32), None, glb.look)
+    back = style(split_base, styled)                                          # MESH split, STYLED not
+    np.testing.assert_array_equal(back.look.texture, styled.look.texture)
