@@ -66,14 +66,18 @@ def _cell(value) -> str:
     return str(value)
 
 
-def write_results(root: Path, rows: list[dict]) -> None:
-    """Rewrite ``ROOT/results.csv`` and ``ROOT/results.jsonl`` (atomically)."""
+def _write_csv(path: Path, columns, rows: list[dict]) -> None:
     buffer = io.StringIO()
     writer = csv.writer(buffer, lineterminator="\n")
-    writer.writerow(CSV_COLUMNS)
+    writer.writerow(columns)
     for row in rows:
-        writer.writerow([_cell(row.get(c)) for c in CSV_COLUMNS])
-    write_text_atomic(Path(root) / RESULTS_CSV, buffer.getvalue())
+        writer.writerow([_cell(row.get(c)) for c in columns])
+    write_text_atomic(path, buffer.getvalue())
+
+
+def write_results(root: Path, rows: list[dict]) -> None:
+    """Rewrite ``ROOT/results.csv`` and ``ROOT/results.jsonl`` (atomically)."""
+    _write_csv(Path(root) / RESULTS_CSV, CSV_COLUMNS, rows)
     write_text_atomic(Path(root) / RESULTS_JSONL, "".join(json.dumps(r) + "\n" for r in rows))
 
 
@@ -108,13 +112,7 @@ def region_means(rows: list[dict]) -> list[dict]:
 
 def write_region_means(root: Path, means: list[dict]) -> None:
     """Rewrite ``ROOT/iou_by_region.csv`` (atomically)."""
-    columns = ["region", "jobs", "mean_iou", "mean_cut_iou"]
-    buffer = io.StringIO()
-    writer = csv.writer(buffer, lineterminator="\n")
-    writer.writerow(columns)
-    for m in means:
-        writer.writerow([_cell(m.get(c)) for c in columns])
-    write_text_atomic(Path(root) / MEANS_CSV, buffer.getvalue())
+    _write_csv(Path(root) / MEANS_CSV, ("region", "jobs", "mean_iou", "mean_cut_iou"), means)
 
 
 def format_table(rows: list[dict], columns=None) -> str:

@@ -302,7 +302,7 @@ def _print_plan(jobs, actions: dict, description: str, options: BatchOptions, jo
         print(format_table(rows))
 
 
-def _print_summary(batch: _Batch, not_started: int, interrupted_by_signal: bool) -> None:
+def _print_summary(batch: _Batch, not_started: int) -> None:
     rows = batch.rows()
     status = [r["status"] for r in rows]
     done, failed, stopped = status.count("done"), status.count("failed"), status.count("interrupted")
@@ -354,7 +354,7 @@ def run_batch(jobs, options: BatchOptions, jobs_file: str = "JOBS") -> int:
         batch.write_table(force=True)
         code, not_started = _run(batch, to_run, workers, gpus) if to_run else (EXIT_DONE, 0)
         batch.write_table(force=True)
-        _print_summary(batch, not_started, code == EXIT_INTERRUPTED)
+        _print_summary(batch, not_started)
         if code == EXIT_INTERRUPTED:
             return code
         statuses = [batch.records.get(job.id, {}).get("status") for job in jobs]
@@ -401,6 +401,8 @@ def _run(batch: _Batch, to_run: list, workers: int, gpus: list) -> tuple[int, in
                         continue
                     record = batch.install(job_id, outcome)
                     counts[record["status"]] += 1
+                    bar.set_postfix_str(f"done {counts['done']}, failed {counts['failed']}, running "
+                                        f"{engine.running()}", refresh=False)
                     bar.update(1)
                     if record["status"] == "failed":
                         log.warning("job %s (row %d) failed: %s", job_id, batch.by_id[job_id].row, record["error"])

@@ -259,3 +259,12 @@ def test_airplane_manifest_is_a_valid_jobs_file(tmp_path):
     jobs = load_jobs(tmp_path / "seg.jsonl", _defaults())
     assert len(jobs) == len(present) and all(j.kind == "regions" for j in jobs)
     assert all(j.truth_labels == list(present[j.mesh.stem]) for j in jobs)
+
+
+def test_hl_batch_help_imports_neither_torch_nor_ray():
+    import subprocess
+
+    code = ("import sys; from hl.cli import build_parser; build_parser().parse_known_args(['batch', 'x.csv']); "
+            "print([m for m in ('torch', 'ray', 'segmentation') if m in sys.modules])")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "[]"

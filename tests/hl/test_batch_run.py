@@ -205,6 +205,24 @@ def _cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")  # utime + stime
 
 
+def _when_running(job_id: str, then) -> threading.Thread:
+    """A thread that calls ``then(pid)`` once the Ray task of ``job_id`` has worked for 0.3 s of CPU."""
+    def watch():
+        deadline = time.monotonic() + 120
+        seen = {}  # pid -> CPU seconds it had used when the task started
+        while time.monotonic() < deadline:
+            for pid in _ray_task_pids(job_id):
+                start = seen.setdefault(pid, _cpu_seconds(pid))
+                if _cpu_seconds(pid) - start >= 0.3:
+                    then(pid)
+                    return
+            time.sleep(0.01)
+
+    thread = threading.Thread(target=watch)
+    thread.start()
+    return thread
+
+
 @pytest.mark.skipif(not Path("/proc").is_dir(), reason="finds the Ray worker through /proc")
 def test_a_killed_ray_task_is_retried(ray_session, local_root, inputs, tmp_path):
     jobs = tmp_path / "jobs.csv"
@@ -213,20 +231,11 @@ def test_a_killed_ray_task_is_retried(ray_session, local_root, inputs, tmp_path)
                     .replace("ball_top.npy", str(inputs / "ball_top.npy")) + "\n")
     killed = []
 
-    def kill_first_attempt():
-        deadline = time.monotonic() + 120
-        seen = {}  # pid -> CPU seconds it had used when the task started
-        while not killed and time.monotonic() < deadline:
-            for pid in _ray_task_pids("top"):
-                start = seen.setdefault(pid, _cpu_seconds(pid))
-                if _cpu_seconds(pid) - start >= 0.3:  # well into the job
-                    os.kill(pid, signal.SIGKILL)  # as if its node were lost
-                    killed.append(pid)
-                    return
-            time.sleep(0.01)
+    def kill(pid):  # well into the job, as if its node were lost
+        os.kill(pid, signal.SIGKILL)
+        killed.append(pid)
 
-    killer = threading.Thread(target=kill_first_attempt)
-    killer.start()
+    killer = _when_running("top", kill)
     code = hl_main(["batch", str(jobs), "-o", str(tmp_path / "out"), "--ray", "--threads", "1", *TINY])
     killer.join()
     assert killed, "never saw the task's worker"
@@ -235,6 +244,21 @@ def test_a_killed_ray_task_is_retried(ray_session, local_root, inputs, tmp_path)
     assert record["status"] == "done" and record["attempts"] == 2
     assert not record["worker"].endswith(f":{killed[0]}")
     assert_same_run(tmp_path / "out" / "top", local_root / "top")
+
+
+@pytest.mark.skipif(not Path("/proc").is_dir(), reason="finds the Ray worker through /proc")
+def test_ctrl_c_on_ray_lets_the_running_job_checkpoint(ray_session, inputs, tmp_path):
+    jobs = tmp_path / "jobs.csv"
+    jobs.write_text("id,mesh,object,region,seed\n" f"top,{inputs / 'ball.obj'},ball,top,0\n")
+    watcher = _when_running("top", lambda pid: os.kill(os.getpid(), signal.SIGINT))  # Ctrl-C to this driver
+    code = hl_main(["batch", str(jobs), "-o", str(tmp_path / "out"), "--ray", "--threads", "1", *TINY,
+                    "--iterations", "2000", "--checkpoint-every", "100000"])
+    watcher.join()
+    assert code == 130
+    run = json.loads((tmp_path / "out" / "top" / "run.json").read_text())
+    assert run["status"] == "interrupted" and 0 < run["iterations_done"] < 2000
+    assert (tmp_path / "out" / "top" / "checkpoint.safetensors").is_file()
+    assert _results(tmp_path / "out")["top"]["status"] == "interrupted"
 
 
 def _free_port() -> int:
