@@ -276,6 +276,11 @@ def write_styled(path: str | os.PathLike, V: np.ndarray, F: np.ndarray, look: Lo
 
         return write_obj(path, V, F, Look(vertex_colors=rgb)), keep
     rgba = np.concatenate([np.round(rgb * 255), np.full((len(rgb), 1), 255.0)], axis=1).astype(np.uint8)
+    if ext in (".glb", ".gltf"):
+        import trimesh
+
+        visual = trimesh.visual.ColorVisuals(vertex_colors=rgba)
+        return [_write_gltf(path, trimesh.Trimesh(V, F, process=False, visual=visual))], keep
     attributes = {name: np.asarray(values)[keep] for name, values in attributes.items()}
     return [write_mesh(path, V, F, vertex_colors=rgba, vertex_attributes=attributes)], keep
 
@@ -299,8 +304,6 @@ def _write_gltf_texture(path: Path, V, F, look: Look) -> tuple[list[Path], np.nd
     import trimesh
     from PIL import Image
 
-    from hl.atomic import write_bytes_atomic
-
     n = len(V)
     vertex, key, F_split = split_vertices(F, look.uv_faces, n)
     uv = np.where((key >= 0)[:, None], look.uv[np.maximum(key, 0)], 0.0)
@@ -311,13 +314,21 @@ def _write_gltf_texture(path: Path, V, F, look: Look) -> tuple[list[Path], np.nd
                                                    metallicFactor=0.0, roughnessFactor=1.0)
     mesh = trimesh.Trimesh(V[vertex], F_split, process=False,
                            visual=trimesh.visual.TextureVisuals(uv=uv, material=material))
+    return [_write_gltf(path, mesh)], vertex
+
+
+def _write_gltf(path: Path, mesh) -> Path:
+    """A trimesh mesh as GLB, or as one self-contained .gltf (buffers and images embedded), atomically."""
+    import trimesh
+
+    from hl.atomic import write_bytes_atomic
+
     if path.suffix.lower() == ".glb":
         data = mesh.export(file_type="glb")
-    else:  # one self-contained .gltf (buffers and image embedded), so the write stays atomic
-        files = trimesh.exchange.gltf.export_gltf(trimesh.Scene(mesh), embed_buffers=True)
-        data = files["model.gltf"]
+    else:  # trimesh would write side files named gltf_buffer_N.bin, shared by every .gltf in the folder
+        data = trimesh.exchange.gltf.export_gltf(trimesh.Scene(mesh), embed_buffers=True)["model.gltf"]
     write_bytes_atomic(path, data)
-    return [path], vertex
+    return path
 
 
 def _save_sidecars(path: str | os.PathLike, p: np.ndarray, field) -> list[Path]:

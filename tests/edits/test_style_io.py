@@ -137,6 +137,7 @@ def _reopened_corner_rgb(path):
 def test_every_output_format_reopens_with_its_colours(tmp_path, kind, ext):
     hm = _styled_hm(kind)
     written = hm.save(tmp_path / f"out.{ext}")
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(p.name for p in written)   # nothing else
     mesh, colours, uv = _reopened_corner_rgb(written[0])
     baked = kind == "texture" and ext == "ply"                     # PLY: the texture sampled into vertex colours
     assert mesh.visual.kind == ("texture" if kind == "texture" and not baked else "vertex")
