@@ -174,7 +174,7 @@ def _read_faces_fast(lines: list[str]):
     import warnings
 
     first = next((k for k, ln in enumerate(lines) if ln.startswith("f ")), None)
-    if first is None:
+    if first is None or any(ln.startswith("f\t") for ln in lines):
         return None
     f_lines = [ln for ln in lines if ln.startswith("f ")]
     materials = [(k, ln) for k, ln in enumerate(lines) if ln.startswith("usemtl")]

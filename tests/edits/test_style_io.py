@@ -24,10 +24,19 @@ def _write_textured_obj(folder, V, F, uv, T, image, name="t"):
     return path
 
 
-def test_obj_texture_is_read_per_corner_in_file_order(tmp_path):
+@pytest.mark.parametrize("layout", ["plain", "tabs and relative indices"])
+def test_obj_texture_is_read_per_corner_in_file_order(tmp_path, layout):
     V, F, uv, T = torus(8, 6)
     image = noise_texture(16, 3)
-    styled = load_styled(_write_textured_obj(tmp_path, V, F, uv, T, image))
+    path = _write_textured_obj(tmp_path, V, F, uv, T, image)
+    if layout != "plain":  # what the vectorised reader leaves to the line-by-line one
+        lines = path.read_text().splitlines()
+        k = next(i for i, line in enumerate(lines) if line.startswith("f "))
+        a, b, c = F[0] - len(V)
+        ta, tb, tc = T[0] - len(uv)
+        lines[k] = f"f\t{a}/{ta} {b}/{tb} {c}/{tc}"
+        path.write_text("\n".join(lines) + "\n")
+    styled = load_styled(path)
     np.testing.assert_array_equal(styled.V, V)                  # one vertex per v line, seams not split
     np.testing.assert_array_equal(styled.F, F)
     np.testing.assert_array_equal(styled.look.uv, uv)
