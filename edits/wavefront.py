@@ -317,7 +317,8 @@ def write_obj(path: str | os.PathLike, V: np.ndarray, F: np.ndarray, look) -> li
     V = np.asarray(V, np.float64)
     if look.texture is None and look.vertex_colors is not None:
         rgb = np.round(np.clip(look.vertex_colors, 0, 1) * 255) / 255
-        v_block = _rows("v", np.hstack([V, rgb]), "%.17g %.17g %.17g %.6g %.6g %.6g")
+        # every digit: MeshLab truncates c * 255, so 0.705882 would read back as 179, not 180
+        v_block = _rows("v", np.hstack([V, rgb]), "%.17g %.17g %.17g %.17g %.17g %.17g")
     else:
         v_block = _rows("v", V, "%.17g %.17g %.17g")
     blocks = header + [v_block]

@@ -167,6 +167,24 @@ def test_every_output_format_reopens_with_its_colours(tmp_path, kind, ext):
         assert [p.suffix for p in written[:3]] == [".obj", ".mtl", ".png"] and len(again.V) == n
 
 
+@pytest.mark.parametrize("kind", ["vertex", "texture"])
+@pytest.mark.parametrize("ext", ["ply", "obj", "glb"])
+def test_meshlab_reads_the_colours_and_textures(tmp_path, kind, ext):
+    """pymeshlab is MeshLab's own reader: vertex colours to the last bit, or UVs per face corner and the image."""
+    import pymeshlab
+
+    hm = _styled_hm(kind)
+    path = hm.save(tmp_path / f"out.{ext}")[0]
+    meshset = pymeshlab.MeshSet()
+    meshset.load_new_mesh(str(path))
+    mesh = meshset.current_mesh()
+    if kind == "texture" and ext != "ply":
+        assert mesh.has_wedge_tex_coord() and len(mesh.textures()) == 1
+        return
+    rgb = hm.look.vertex_rgb(hm.F, len(hm.V))
+    np.testing.assert_array_equal(np.round(mesh.vertex_color_matrix()[:len(hm.V), :3] * 255), np.round(rgb * 255))
+
+
 @pytest.mark.parametrize("ext", ["off", "stl"])
 def test_formats_without_colours_say_so(tmp_path, ext, caplog):
     import logging
