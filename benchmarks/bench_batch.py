@@ -29,6 +29,7 @@ The sequential commands have no worker: their job s is taken from ``local w1``
 
     flock /tmp/hl-cpu.lock python benchmarks/bench_batch.py
     flock /tmp/hl-cpu.lock python benchmarks/bench_batch.py --only ray --iterations 100
+    python benchmarks/bench_batch.py --clip ViT-L-14:random --device cuda --only "local w1,ray" --gpus-per-job 0.5
 """
 
 from __future__ import annotations
@@ -73,6 +74,9 @@ def main() -> None:
     parser.add_argument("--faces", type=int, default=5000)
     parser.add_argument("--iterations", type=int, default=30)
     parser.add_argument("--clip", default="hl-tiny:random")
+    parser.add_argument("--device", default="cpu", help="cpu (default) or cuda")
+    parser.add_argument("--gpus-per-job", type=float, default=0.0,
+                        help="the ray row's --gpus-per-job, e.g. 1 or 0.5 with --device cuda (default 0)")
     parser.add_argument("--only", default="sequential,local w1,local w2,ray",
                         help="comma-separated subset of: sequential, local w1, local w2, ray")
     args = parser.parse_args()
@@ -81,7 +85,7 @@ def main() -> None:
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
     env = dict(os.environ, HF_HUB_OFFLINE="1")
     common = ["--clip", args.clip, "--iterations", str(args.iterations), "--bank-size", "16", "--primary-view",
-              "20,10", "--device", "cpu", "--no-progress"]
+              "20,10", "--device", args.device, "--no-progress"]
     wanted = [w.strip() for w in args.only.split(",")]
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
@@ -93,7 +97,8 @@ def main() -> None:
             f"{i},blob.obj,blob,{r},{k}\n" for k, (i, r) in enumerate(zip(ids, regions))))
         rows, w1_job = [], None
         for name, workers, extra in (("local w1", 1, ["--workers", "1"]), ("local w2", 2, ["--workers", "2"]),
-                                     ("ray", cores, ["--ray", "--threads", "1"])):
+                                     ("ray", cores, ["--ray", "--threads", "1"]
+                                      + (["--gpus-per-job", str(args.gpus_per_job)] if args.gpus_per_job else []))):
             if name not in wanted and not (name == "local w1" and "sequential" in wanted):
                 continue
             root = tmp / name.replace(" ", "_")
@@ -121,7 +126,7 @@ def main() -> None:
                             "job s": w1_job, "overhead/job s": overhead, "overhead %": 100 * overhead / w1_job,
                             "start s": 0.0, "MB/job": 0.0})
     print_table(rows, f"{args.jobs} jobs, {args.faces}-face mesh, {args.iterations} iterations, --clip {args.clip}, "
-                      f"{cores} cores")
+                      f"--device {args.device}, {cores} cores")
 
 
 if __name__ == "__main__":
