@@ -114,7 +114,7 @@ def iou(mask, truth) -> float:
     return float((mask & truth).sum() / max((mask | truth).sum(), 1))
 
 
-def run_case(mesh, labels, part, start, guidance_choice, fit_iterations, refine_iterations):
+def run_case(mesh, labels, part, start, guidance_choice, fit_iterations, refine_iterations, options):
     import hl
     from hl.guidance import TargetGuidance
 
@@ -137,7 +137,7 @@ def run_case(mesh, labels, part, start, guidance_choice, fit_iterations, refine_
         guidance = TargetGuidance(wrong) if guidance_choice == "run" else "none"
         begin = time.perf_counter()
         result = hl.refine(result, include=[vertex] if inside else [], exclude=[] if inside else [vertex],
-                           iterations=refine_iterations, guidance=guidance, progress=False)
+                           iterations=refine_iterations, guidance=guidance, progress=False, **options)
         seconds.append(time.perf_counter() - begin)
         scores[k] = iou(result.mask, truth)
     clicks = result.field.meta["clicks"]
@@ -154,6 +154,7 @@ def main():
     parser.add_argument("--skip", type=int, default=0, help="skip this many meshes first")
     parser.add_argument("--fit-iterations", type=int, default=300)
     parser.add_argument("--iterations", type=int, default=200, help="refinement iterations per click (default 200)")
+    parser.add_argument("--radius", type=float, default=None, help="click disk radius (default: hl.refine's)")
     args = parser.parse_args()
     if not DATA.exists():
         raise SystemExit(f"no labelled data at {DATA}")
@@ -163,8 +164,9 @@ def main():
     rows = []
     for name, path, labels, part in list(cases(args.data))[args.skip:args.skip + args.limit]:
         mesh = hl.load_mesh(path)
+        options = {"radius": args.radius} if args.radius is not None else {}
         truth, wrong, scores, seconds, obeyed, total = run_case(mesh, labels, part, args.start, args.guidance,
-                                                                args.fit_iterations, args.iterations)
+                                                                args.fit_iterations, args.iterations, options)
         row = {"mesh": name, "vertices": mesh.n_vertices, "part share": float(truth.mean()),
                "wrong region IoU": iou(wrong > 0.5, truth)}
         row.update({f"{k} click{'s' if k != 1 else ''}": scores[k] for k in (0,) + REPORT_AT})
@@ -177,7 +179,8 @@ def main():
     mean["clicks obeyed"] = f"{sum(int(r['clicks obeyed'].split('/')[0]) for r in rows)}/" \
                             f"{sum(int(r['clicks obeyed'].split('/')[1]) for r in rows)}"
     print_table(rows + [mean], f"Vertex IoU to the true part after k clicks ({args.data}, start: {args.start}, "
-                               f"guidance: {args.guidance}, {args.iterations} iterations per click)")
+                               f"guidance: {args.guidance}, {args.iterations} iterations per click, "
+                               f"radius {options.get('radius', 'default')})")
 
 
 if __name__ == "__main__":

@@ -43,7 +43,7 @@ def add_arguments(parser) -> None:
                              "alone (fast, no CLIP)")
     parser.add_argument("--radius", type=float, default=None, metavar="R",
                         help="geodesic radius of each click's disk, share of the bounding-box diagonal "
-                             "(default 0.03; 0 = the clicked vertices only)")
+                             "(default 0.06; 0 = the clicked vertices only)")
     parser.add_argument("--strength", type=float, default=None, metavar="S",
                         help="weight of the click term against the guidance (default 1)")
     parser.add_argument("--hold", type=float, default=None, metavar="H",

@@ -34,9 +34,10 @@ class RefineConfig:
 
     iterations: int = 200
     """Optimisation steps of the refinement."""
-    radius: float = 0.03
+    radius: float = 0.06
     """Geodesic radius of the disk each click constrains, as a share of the mesh's bounding-box
-    diagonal (0 = the clicked vertices only)."""
+    diagonal (0 = the clicked vertices only). Smaller disks need more clicks to move a part; larger
+    ones overshoot at a region's edge (see docs/refine.md for the measurements)."""
     strength: float = 1.0
     """Weight of the click term against the guidance's loss."""
     hold: float = 1.0

@@ -11,6 +11,7 @@ import hl
 from hl.cli import main as hl_main
 from hl.guidance import TargetGuidance
 from hl.refine.neighbourhood import click_targets
+from hl.refine.refiner import RefineConfig
 
 TINY = ["--clip", "hl-tiny:random", "--no-progress", "--device", "cpu", "--bank-size", "16"]
 
@@ -85,7 +86,7 @@ def test_the_hold_term_keeps_the_field_where_it_was_away_from_the_clicks(capsule
     V, F, _ = capsule
     include, exclude = clicks_for(V)
     source = hl.load_run(target_run)
-    far = click_targets(V, F, np.array(include), np.array(exclude), radius=0.03).hold == 1
+    far = click_targets(V, F, np.array(include), np.array(exclude), radius=RefineConfig().radius).hold == 1
     held = hl.refine(target_run, include, exclude, guidance="none", progress=False)
     loose = hl.refine(target_run, include, exclude, guidance="none", progress=False, hold=0.0)
     assert obeyed(held.probabilities, include, exclude)
