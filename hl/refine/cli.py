@@ -18,7 +18,8 @@ examples:
   hl refine runs/cow-hat --include-points "0.1,0.52,0.03;0.12,0.5,0.0" --iterations 300
 
 Clicks are vertex ids in the mesh file's vertex order, or points in the mesh's coordinates, snapped to
-the nearest vertex. Clicks recorded by an earlier refinement of RUN are kept (--forget-clicks drops them).
+the nearest vertex. Clicks recorded by an earlier refinement of RUN are kept (--forget-clicks drops them),
+so `hl refine RUN` alone continues a refinement (e.g. one that was interrupted) with its clicks.
 A run fitted with CLIP is refined with CLIP again (its model, prompt and precision, from config.json).
 A run fitted with another guidance (TargetGuidance, whose target is not saved) is refined with the
 clicks alone, with a warning: the same as --guidance none. Away from the clicks a hold term keeps the
@@ -106,9 +107,6 @@ def run(args) -> int:
     exclude = parse_vertex_ids(args.exclude, "--exclude")
     include_points = parse_points(args.include_points, "--include-points")
     exclude_points = parse_points(args.exclude_points, "--exclude-points")
-    if not (include or exclude or len(include_points) or len(exclude_points)):
-        raise InputError("nothing to refine: give --include/--exclude vertex ids or --include-points/"
-                         "--exclude-points")
     if not Path(args.run).is_dir():
         what = "is a file, not a run directory (make one with hl highlight)" if Path(args.run).exists() \
             else "no such run directory"

@@ -267,8 +267,6 @@ def refine(source, include=(), exclude=(), *, include_points=None, exclude_point
     if unknown:
         raise InputError(f"refine: unknown option(s) {', '.join(unknown)} (known: {', '.join(sorted(names))})")
     settings = RefineConfig(iterations=iterations, **options).validate()
-    if not any(_given(c) for c in (include, exclude, include_points, exclude_points)):
-        raise InputError("nothing to refine: mark at least one vertex in (include) or out (exclude)")
     src = load_source(source)
     n = src.mesh.n_vertices
     new_in = np.union1d(check_vertex_ids(include, n, "include"),
@@ -279,6 +277,8 @@ def refine(source, include=(), exclude=(), *, include_points=None, exclude_point
                          if exclude_points is not None else [])
     earlier = _earlier_clicks(src.field, n) if settings.keep_clicks else None
     clicks_in, clicks_out = merge_clicks(new_in.astype(np.int64), new_out.astype(np.int64), earlier)
+    if clicks_in.size + clicks_out.size == 0:
+        raise InputError("nothing to refine: mark at least one vertex in (include) or out (exclude)")
     if run_dir is not None:  # checked before anything heavy loads, written only once it has
         run_dir = Path(run_dir)
         _check_output(run_dir, src, overwrite)
@@ -322,16 +322,6 @@ def refine(source, include=(), exclude=(), *, include_points=None, exclude_point
         runs.write_run(run_dir, result, highlighter, complete=True)
     _report_disobeyed(result, clicks_in, clicks_out)
     return result
-
-
-def _given(clicks) -> bool:
-    """Whether a click list (ids or points, any nesting) holds anything; malformed ones are checked later."""
-    if clicks is None:
-        return False
-    try:
-        return len(clicks) > 0
-    except TypeError:  # a bare number
-        return True
 
 
 def _same_frame(a, b) -> bool:

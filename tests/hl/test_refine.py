@@ -146,11 +146,19 @@ def test_cli_on_a_target_guidance_run_says_it_refines_with_the_clicks_alone(caps
     assert code == 0
     assert "fitted with target guidance, which cannot be rebuilt" in err and "clicks and the hold term alone" in err
     assert obeyed(hl.load_run(tmp_path / "r").p, include, exclude)
+    # a refinement continues with hl refine and its recorded clicks, never with hl highlight --resume
+    assert hl_main(["refine", str(tmp_path / "r"), "--iterations", "20", "-o", str(tmp_path / "r2"),
+                    "--no-progress"]) == 0
+    record = json.loads((tmp_path / "r2" / "run.json").read_text())
+    assert record["clicks"]["include"] == sorted(include) and record["clicks"]["exclude"] == sorted(exclude)
+    capsys.readouterr()
+    assert hl_main(["highlight", "--resume", str(tmp_path / "r")]) == 2
+    assert "a refinement by clicks; continue it with: hl refine" in capsys.readouterr().err
 
 
-def test_hl_refine_stays_callable_after_its_submodules_are_imported():
+def test_hl_refine_stays_callable_after_its_submodules_are_imported(target_run):
     import hl.refine.cli  # noqa: F401  (binds the package to the name hl.refine)
 
     assert callable(hl.refine)
     with pytest.raises(hl.InputError, match="nothing to refine"):
-        hl.refine(Path(__file__).parent, include=[])
+        hl.refine(target_run, include=[])
