@@ -217,6 +217,8 @@ def config_from_dict(data: dict[str, Any]) -> HighlightConfig:
     """Rebuild a config from :func:`config_to_dict` output, checking field names and types."""
     if not isinstance(data, dict):
         raise InputError("config must be a JSON object")
+    if "precision" not in data:  # written before the setting existed: those runs computed in fp32
+        data = {**data, "precision": "fp32"}
     return _build(HighlightConfig, data, "config")
 
 

@@ -156,9 +156,10 @@ class Highlighter:
         if guidance is None:
             from .clip_model import load_clip
 
-            clip = load_clip(self.config.clip, self.device)
-            self.config.clip = clip.name
+            clip = load_clip(self.config.clip, self.device, self.config.precision)
             guidance = ClipGuidance(clip, self.config.prompt, self.config.augment)
+        if isinstance(guidance, ClipGuidance):  # record what CLIP runs as: 'auto' resolved, kept by --resume
+            self.config.clip, self.config.precision = guidance.clip.name, guidance.clip.precision
         self.guidance = guidance
         render = self.config.render
         self.rasterizer = Rasterizer(self.V_unit, self.mesh.F, render.backend, render.ambient, render.diffuse)
@@ -211,11 +212,16 @@ class Highlighter:
                                  self.config.optim.seed, self.device, progress=self.progress)
         return self.bank
 
-    def new_state(self):
-        """Freshly initialised (mlp, optimizer, generator), seeded by ``config.optim.seed``."""
+    def new_state(self, start: FieldMLP | None = None):
+        """Freshly initialised (mlp, optimizer, generator), seeded by ``config.optim.seed``.
+
+        ``start``: optimise this network (in place) instead of a new one, with a fresh Adam
+        (how :func:`hl.refine` continues from an existing field).
+        """
         seed = self.config.optim.seed
         torch.manual_seed(seed)
-        mlp = FieldMLP(self.config.field.width, self.config.field.depth).to(self.device)
+        mlp = FieldMLP(self.config.field.width, self.config.field.depth) if start is None else start
+        mlp = mlp.to(self.device)
         optimizer = torch.optim.Adam(mlp.parameters(), lr=self.config.optim.lr, foreach=True)
         generator = torch.Generator().manual_seed(seed)
         return mlp, optimizer, generator
@@ -232,8 +238,12 @@ class Highlighter:
 
     # -- the loop ------------------------------------------------------------------------------
 
-    def run(self, run_dir: str | Path | None = None, resume: bool = False) -> Highlight:
+    def run(self, run_dir: str | Path | None = None, resume: bool = False, start: FieldMLP | None = None,
+            callback=None) -> Highlight:
         """Optimise for ``config.optim.iterations``; checkpoint into ``run_dir`` when given.
+
+        ``start`` continues from that network (see :meth:`new_state`); ``callback(done, total)``,
+        when given, is called after each iteration (e.g. a viewer's progress display).
 
         Raises
         ------
@@ -243,7 +253,7 @@ class Highlighter:
         run_dir = Path(run_dir) if run_dir is not None else None
         optim = self.config.optim
         self.build_bank()
-        mlp, optimizer, generator = self.new_state()
+        mlp, optimizer, generator = self.new_state(start)
         state = TrainingState(0, [], [])
         checkpoint = run_dir / CHECKPOINT_FILE if run_dir is not None else None
         if resume:
@@ -259,13 +269,15 @@ class Highlighter:
             while state.iteration < optim.iterations:
                 if state.iteration % snapshot_every == 0 and not any(it == state.iteration for it, _ in state.snapshots):
                     state.snapshots.append((state.iteration, self._vertex_values(mlp)))
-                start = time.perf_counter()
+                tick = time.perf_counter()
                 loss, similarity = self.step(mlp, optimizer, generator, exact=optim.field_budget is None)
                 state.iteration += 1
                 state.history.append({"iteration": state.iteration, "loss": loss, "similarity": similarity,
-                                      "seconds": time.perf_counter() - start})
+                                      "seconds": time.perf_counter() - tick})
                 bar.update(1)
                 bar.set_postfix(loss=f"{loss:.4f}", refresh=False)
+                if callback is not None:
+                    callback(state.iteration, optim.iterations)
                 if checkpoint is not None and optim.checkpoint_every and state.iteration % optim.checkpoint_every == 0:
                     save_checkpoint(checkpoint, mlp, optimizer, generator, state)
                 if stop.is_set():
