@@ -37,6 +37,7 @@ _EXPORTS = {
     "load_run": "hl.run_dir",
     "load_probabilities": "hl.probabilities",
     "render_grid": "hl.render",
+    "refine": "hl.refine",
 }
 
 __all__ = sorted(_EXPORTS)

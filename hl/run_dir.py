@@ -88,12 +88,13 @@ def _check_not_an_output(run_dir: Path, mesh: Path | None) -> None:
                              f"written over; copy it elsewhere or choose another run directory")
 
 
-def write_run_start(run_dir: str | os.PathLike, highlighter) -> None:
+def write_run_start(run_dir: str | os.PathLike, highlighter, extra: dict | None = None) -> None:
     """Record the resolved config and the input mesh before optimising (what ``--resume`` needs).
 
     Outputs of an earlier run in ``run_dir`` (there only with ``--overwrite``)
     are removed first, so that no stale checkpoint or result can be mistaken
-    for this run's.
+    for this run's. ``extra`` (JSON-ready) is added to ``run.json``, e.g. a
+    refined run's ``refined_from`` and ``clicks``.
     """
     run_dir = Path(run_dir)
     source = highlighter.mesh.source
@@ -107,7 +108,7 @@ def write_run_start(run_dir: str | os.PathLike, highlighter) -> None:
     record = {"mesh": str(Path(source).resolve()) if source else None,
               "mesh_sha256": _sha256(Path(source)) if source else None,
               "n_vertices": highlighter.mesh.n_vertices, "n_faces": highlighter.mesh.n_faces,
-              "status": "running", "iterations_done": 0}
+              "status": "running", "iterations_done": 0, **(extra or {})}
     write_text_atomic(run_dir / "run.json", json.dumps(record, indent=2))
 
 
@@ -129,6 +130,9 @@ def read_run_start(run_dir: str | os.PathLike) -> tuple[HighlightConfig, Path]:
             raise InputError(f"{run_dir}: not a highlight run directory (no {name})")
     config = config_from_dict(_read_json(run_dir / "config.json", "run configuration")).validate()
     record = _read_json(run_dir / "run.json", "run record")
+    if isinstance(record, dict) and "refined_from" in record:  # resuming would drop its clicks
+        raise InputError(f"{run_dir}: a refinement by clicks; continue it with: hl refine {run_dir} "
+                         f"(it keeps its clicks)")
     if not isinstance(record, dict) or not isinstance(record.get("mesh"), str):
         raise InputError(f"{run_dir}: this run was not made from a mesh file and cannot be resumed")
     if not isinstance(record.get("mesh_sha256"), str):
