@@ -65,6 +65,9 @@ def build_parser() -> argparse.ArgumentParser:
 #: Each module defines ``add_arguments(parser)`` and ``run(args) -> int`` and must
 #: import nothing heavy at module level (``hl --help`` imports it).
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
+    "refine": ("hl.refine.cli", "correct a run's region by clicks (vertex ids or points); writes a new run"),
+    "view": ("hl.viewer.cli", "look at runs, segmentations and edits in the browser; refine by clicks"),
+    "batch": ("hl.batch.cli", "run many meshes and prompts from a JOBS file, on local workers or a Ray cluster"),
 }
 
 
