@@ -52,14 +52,37 @@ def closest_point_probabilities(V: np.ndarray, F: np.ndarray, p: np.ndarray,
         the barycentric coordinates of the closest point on it. A constant
         ``p`` is reproduced exactly.
     """
+    if len(points) == 0:
+        return np.zeros(0, np.float32)
+    _, fid, bary = closest_points(V, F, points)
+    values = np.einsum("kj,kj->k", bary, np.asarray(p, np.float64)[np.asarray(F)[fid]])
+    return np.clip(values, 0.0, 1.0).astype(np.float32)
+
+
+def closest_points(V: np.ndarray, F: np.ndarray, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The closest surface point to each query, as a face and barycentric coordinates (libigl AABB).
+
+    Parameters
+    ----------
+    V : (n, 3) float64
+    F : (m, 3) int64
+    points : (k, 3) float64
+
+    Returns
+    -------
+    squared_distance : (k,) float64
+    fid : (k,) int64
+        The face the closest point lies on.
+    bary : (k, 3) float64
+        Its barycentric coordinates there (non-negative, summing to 1).
+    """
     import igl
 
     points = np.ascontiguousarray(points, dtype=np.float64)
-    if len(points) == 0:
-        return np.zeros(0, np.float32)
     V = np.ascontiguousarray(V, dtype=np.float64)
     F = np.ascontiguousarray(F, dtype=np.int64)
-    _, fid, closest = igl.point_mesh_squared_distance(points, V, F)
+    squared, fid, closest = igl.point_mesh_squared_distance(points, V, F)
+    fid = np.asarray(fid, dtype=np.int64).ravel()
     tri = F[fid]
     bary = igl.barycentric_coordinates(closest, V[tri[:, 0]], V[tri[:, 1]], V[tri[:, 2]])
     bary = np.clip(np.nan_to_num(bary, nan=-1.0), 0.0, None)
@@ -72,8 +95,7 @@ def closest_point_probabilities(V: np.ndarray, F: np.ndarray, p: np.ndarray,
         bary[np.flatnonzero(bad), np.argmin(d, axis=1)] = 1.0
         total[bad] = 1.0
     bary /= total[:, None]
-    values = np.einsum("kj,kj->k", bary, np.asarray(p, np.float64)[tri])
-    return np.clip(values, 0.0, 1.0).astype(np.float32)
+    return np.asarray(squared, dtype=np.float64).ravel(), fid, bary
 
 
 def resolve_source(hm: "HighlightedMesh", p_from: str) -> str:

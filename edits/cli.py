@@ -40,7 +40,8 @@ REGION is exactly one of
   --run RUN_DIR              a `hl highlight` run (probabilities and field)
   --from FILE                a mesh written by hl-edit or hl (its .probabilities.npy / .field ride along)
   --probabilities FILE.npy   one p per vertex of MESH
-  --object NAME --prompt R   run the highlighter first (its options, e.g. --clip, --iterations, pass through)"""
+  --object NAME --prompt R   run the highlighter first (its options, e.g. --clip, --iterations, pass through)
+(compose brings its own: --runs R1 R2 ..., --probabilities P1 P2 ... or --labels SEG; see hl-edit compose --help)"""
 
 EPILOG = f"""\
 Lengths (--distance, --offset, --edge-length) are fractions of the bounding-box diagonal unless --absolute.
@@ -58,14 +59,17 @@ class _Parser(argparse.ArgumentParser):
         raise InputError(f"{message} (see {self.prog} --help)")
 
 
-def _add_common(parser: argparse.ArgumentParser) -> list[str]:
-    """Common options; returns their dests."""
+def _add_common(parser: argparse.ArgumentParser, regions: bool = True) -> list[str]:
+    """Common options; returns their dests. ``regions=False`` leaves out the region sources
+    (and the highlighter's options), for an operation that declares its own (``own_regions``)."""
     before = {a.dest for a in parser._actions}
     io = parser.add_argument_group("input and output")
     io.add_argument("mesh", nargs="?", metavar="MESH",
                     help="input mesh (optional with --from or --run: their mesh is used)")
     io.add_argument("-o", "--output", metavar="OUT", help="output mesh: .ply .obj .off .glb .stl")
     io.add_argument("--pipeline", metavar="STEPS", help="a file of steps, one 'OP [options]' per line")
+    if not regions:
+        return [a.dest for a in parser._actions if a.dest not in before]
     src = parser.add_argument_group("region source (exactly one)")
     src.add_argument("--run", metavar="RUN_DIR", help="a `hl highlight` run directory")
     src.add_argument("--from", dest="from_file", metavar="FILE",
@@ -97,11 +101,12 @@ class Step:
 def _op_parser(plugin: EditPlugin) -> tuple[_Parser, list[str], list[str]]:
     """The parser of ``hl-edit OP``; returns it, its op dests and its common dests."""
     description = textwrap.fill(" ".join((plugin.description or plugin.summary).split()), 100)
+    region = "" if getattr(plugin, "own_regions", False) else " REGION"
     parser = _Parser(prog=f"{PROG} {plugin.name}", description=description,
-                     usage=f"{PROG} {plugin.name} [MESH] [options] [{SEPARATOR} OP ...] REGION -o OUT",
+                     usage=f"{PROG} {plugin.name} [MESH] [options] [{SEPARATOR} OP ...]{region} -o OUT",
                      epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     group = parser.add_argument_group(f"{plugin.name} options")
-    common = _add_common(parser)
+    common = _add_common(parser, regions=not getattr(plugin, "own_regions", False))
     before = {a.dest for a in parser._actions}
     try:
         plugin.add_arguments(group)
@@ -122,6 +127,12 @@ def _top_parser() -> tuple[_Parser, list[str]]:
                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--list", action="store_true", help="list the available operations and exit")
     return parser, _add_common(parser)
+
+
+def _common_defaults() -> dict:
+    """The default of every common option (dest -> value)."""
+    parser, common = _top_parser()
+    return {dest: parser.get_default(dest) for dest in common}
 
 
 def _split(tokens: Sequence[str]) -> list[list[str]]:
@@ -217,7 +228,7 @@ def parse(argv: Sequence[str]) -> tuple[list[Step], argparse.Namespace] | None:
 def _merge(parts: list[tuple[argparse.Namespace, dict]]) -> argparse.Namespace:
     """One value per common option across steps; the same option with two values is an error."""
     merged = {}
-    defaults = {}
+    defaults = _common_defaults()  # every common option, also when no step declared some (own_regions)
     for ns, dflt in parts:
         for dest, default in dflt.items():
             defaults.setdefault(dest, default)
@@ -240,7 +251,8 @@ def _merge(parts: list[tuple[argparse.Namespace, dict]]) -> argparse.Namespace:
 _SOURCES = ("run", "from_file", "probabilities")
 
 
-def _check_sources(ns: argparse.Namespace) -> str:
+def _check_sources(ns: argparse.Namespace, own_regions: bool = False) -> str:
+    """The region source given; ``own_regions``: the first step brings its own regions (compose)."""
     given = [s for s in _SOURCES if getattr(ns, s) is not None]
     if ns.object is not None or ns.prompt is not None:
         if ns.object is None or ns.prompt is None:
@@ -250,6 +262,12 @@ def _check_sources(ns: argparse.Namespace) -> str:
              "object": "--object/--prompt"}
     if len(given) > 1:
         raise InputError(f"give exactly one region source, got {' and '.join(names[g] for g in given)}")
+    if own_regions:
+        if given:
+            raise InputError(f"the first operation brings its own regions, so {names[given[0]]} has no use here")
+        if ns.mesh is None:
+            raise InputError("the first operation brings its own regions and needs an input MESH")
+        return "mesh"
     if not given:
         hint = ""
         if ns.mesh:
@@ -287,17 +305,24 @@ def _input_paths(ns: argparse.Namespace, steps: list[Step]) -> list[Path]:
         paths.extend(sidecar_paths(ns.from_file))
     if ns.run is not None and Path(ns.run).is_dir():
         paths.extend(Path(ns.run).iterdir())
-    for step in steps:  # e.g. transfer --to OTHER: any option naming an existing file is an input
+    for step in steps:  # e.g. transfer --to OTHER: any option naming an existing file (or folder) is an input
         for value in vars(step.options).values():
-            if isinstance(value, (str, Path)) and Path(value).exists():
-                paths.append(Path(value))
-    return paths
+            for item in value if isinstance(value, list) else [value]:
+                if isinstance(item, (str, Path)) and Path(item).exists():
+                    paths.append(Path(item))
+                    if Path(item).is_dir():
+                        paths.extend(Path(item).iterdir())
+    from .wavefront import inputs_of
+
+    return paths + [extra for path in paths for extra in inputs_of(path)]  # an OBJ's material and texture
 
 
 def _output_paths(out: Path) -> list[Path]:
     from hl.highlighted_mesh import sidecar_paths
 
-    return [out, *sidecar_paths(out)]
+    from .wavefront import companion_paths
+
+    return [out, *sidecar_paths(out), *(companion_paths(out) if out.suffix.lower() == ".obj" else ())]
 
 
 def _check_output(ns: argparse.Namespace, steps: list[Step]) -> Path:
@@ -363,6 +388,13 @@ def load_region(ns: argparse.Namespace, source: str):
         return hm
     if source == "probabilities":
         return HighlightedMesh.load(ns.mesh, probabilities=ns.probabilities)
+    if source == "mesh":  # the first step brings its own regions (own_regions): start with none
+        import numpy as np
+
+        from hl.mesh import load_mesh
+
+        mesh = load_mesh(ns.mesh)
+        return HighlightedMesh(mesh.V, mesh.F, np.zeros(mesh.n_vertices, np.float32))
     if source == "run":
         from hl.run_dir import load_run
 
@@ -395,10 +427,14 @@ def run(steps: list[Step], ns: argparse.Namespace) -> list[Path]:
     """Load the region, apply ``steps`` in order, write the output; return the paths written."""
     from hl.highlighted_mesh import HighlightedMesh
 
-    source = _check_sources(ns)
+    source = _check_sources(ns, own_regions=getattr(steps[0].plugin, "own_regions", False))
     _check_inputs_exist(ns)
     out = _check_output(ns, steps)
     hm = load_region(ns, source)
+    if any(getattr(step.plugin, "uses_look", False) for step in steps):
+        from .styled import with_input_look
+
+        hm = with_input_look(hm, ns.mesh or ns.from_file)  # a run's own mesh is coloured by its highlight
     for i, step in enumerate(steps, 1):
         n_v, n_f = len(hm.V), len(hm.F)
         result = step.plugin.apply(hm, step.options)

@@ -51,6 +51,15 @@ class EditPlugin:
         :class:`~hl.errors.InputError` for bad option values.
     description : str
         Longer text for ``hl-edit NAME --help`` (defaults to the summary).
+    uses_look : bool
+        The operation reads the input's colours or texture (``style``,
+        ``compose``): ``hl-edit`` then loads them with MESH and hands the
+        steps an :class:`~edits.styled.StyledHighlightedMesh`.
+    own_regions : bool
+        The operation declares its own region options (``compose``: several
+        ``--runs``, ``--probabilities P1 P2 ...``, ``--labels``): its step is
+        parsed without the common region sources, and when it comes first
+        and no common source is given, ``hl-edit`` starts from MESH with p = 0.
     """
 
     name: str
@@ -58,6 +67,8 @@ class EditPlugin:
     add_arguments: Callable[[argparse.ArgumentParser], None]
     apply: Callable[["HighlightedMesh", argparse.Namespace], "HighlightedMesh"]
     description: str = ""
+    uses_look: bool = False
+    own_regions: bool = False
 
 
 @dataclass(frozen=True)
