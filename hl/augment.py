@@ -1,51 +1,110 @@
 """Differentiable image operations on the way into CLIP.
 
-Random perspective (the paper's single augmentation: distortion 0.5,
-probability 0.8, white fill), resizing to the CLIP input size and CLIP's
-mean/std normalisation, all as torch ops so gradients reach the field.
-Randomness comes from an explicit ``torch.Generator`` so runs are
-reproducible and resumable.
+Random perspective (the paper's single augmentation: torchvision's
+``RandomPerspective`` with distortion 0.5, probability 0.8, white fill),
+resizing to the CLIP input size and CLIP's mean/std normalisation, all as
+torch ops so gradients reach the field. The warp is torchvision's
+``perspective`` (same homography, sampling grid and fill blend) computed for
+all distorted images of an iteration at once: one ``grid_sample`` instead of
+one per image. Randomness comes from an explicit ``torch.Generator`` so runs
+are reproducible and resumable.
 """
 
 from __future__ import annotations
 
 import torch
 import torch.nn.functional as nnf
-from torchvision.transforms import InterpolationMode
-from torchvision.transforms.functional import perspective
 
 from .config import AugmentConfig
 
 
 def random_perspective(images: torch.Tensor, config: AugmentConfig, generator: torch.Generator,
                        fill: float = 1.0) -> torch.Tensor:
-    """Distort each image (B, 3, H, W) with its own random perspective (with ``config.probability``).
+    """Distort each image (B, C, H, W) with its own random perspective (with ``config.probability``).
 
     Corners move inwards by up to ``distortion * half size``, as in
-    torchvision's RandomPerspective; the warp is torchvision's
-    differentiable ``perspective`` (grid sampling).
+    torchvision's RandomPerspective; the draws are made image by image, in
+    order, from ``generator``.
     """
-    out = []
-    _, _, h, w = images.shape
-    dx, dy = int(config.distortion * w / 2), int(config.distortion * h / 2)
-    for image in images:
-        if torch.rand((), generator=generator).item() >= config.probability:
-            out.append(image)
-            continue
-        r = torch.randint(0, 10**9, (8,), generator=generator).tolist()
-        jx = [v % (dx + 1) for v in r[:4]]
-        jy = [v % (dy + 1) for v in r[4:]]
-        start = [[0, 0], [w - 1, 0], [w - 1, h - 1], [0, h - 1]]
-        end = [[jx[0], jy[0]], [w - 1 - jx[1], jy[1]], [w - 1 - jx[2], h - 1 - jy[2]], [jx[3], h - 1 - jy[3]]]
-        out.append(perspective(image, start, end, interpolation=InterpolationMode.BILINEAR, fill=[fill] * 3))
-    return torch.stack(out)
+    b, _, h, w = images.shape
+    picked, corners = [], []
+    for i in range(b):
+        if torch.rand((), generator=generator).item() < config.probability:
+            picked.append(i)
+            corners.append(random_corners(w, h, config.distortion, generator))
+    if not picked:
+        return images
+    grid = perspective_grid(corners, w, h, images.device, images.dtype)
+    if len(picked) == b:
+        return warp(images, grid, fill)
+    chosen = torch.tensor(picked, device=images.device)
+    return images.index_copy(0, chosen, warp(images.index_select(0, chosen), grid, fill))
+
+
+def random_corners(w: int, h: int, distortion: float, generator: torch.Generator) -> list[list[int]]:
+    """Where the corners go: [top-left, top-right, bottom-right, bottom-left] as [x, y] pixels.
+
+    Each corner moves inwards by a uniform integer in [0, distortion * half size] along x and y.
+    """
+    dx, dy = int(distortion * w / 2), int(distortion * h / 2)
+    r = torch.randint(0, 10**9, (8,), generator=generator).tolist()
+    jx = [v % (dx + 1) for v in r[:4]]
+    jy = [v % (dy + 1) for v in r[4:]]
+    return [[jx[0], jy[0]], [w - 1 - jx[1], jy[1]], [w - 1 - jx[2], h - 1 - jy[2]], [jx[3], h - 1 - jy[3]]]
+
+
+def perspective_grid(corners: list[list[list[int]]], w: int, h: int, device: torch.device,
+                     dtype: torch.dtype = torch.float32) -> torch.Tensor:
+    """Sampling grids (N, H, W, 2) of ``dtype`` for ``grid_sample`` that move the image corners to ``corners``.
+
+    As torchvision's ``perspective(img, startpoints=image corners,
+    endpoints=corners[n])``: the homography from output to input pixels is
+    solved by least squares in float64, rounded to float32, then applied
+    in ``dtype`` at the output pixel centres.
+    """
+    start = torch.tensor([[0, 0], [w - 1, 0], [w - 1, h - 1], [0, h - 1]], dtype=torch.float64)
+    end = torch.tensor(corners, dtype=torch.float64)  # (N, 4, 2)
+    x, y = end[..., 0], end[..., 1]
+    u, v = start[:, 0], start[:, 1]
+    one, zero = torch.ones_like(x), torch.zeros_like(x)
+    rows_u = torch.stack([x, y, one, zero, zero, zero, -u * x, -u * y], dim=-1)
+    rows_v = torch.stack([zero, zero, zero, x, y, one, -v * x, -v * y], dim=-1)
+    system = torch.stack([rows_u, rows_v], dim=2).reshape(-1, 8, 8)  # rows 2i, 2i+1: corner i's u and v
+    target = start.reshape(1, 8, 1).expand(len(end), 8, 1)
+    coeffs = torch.linalg.lstsq(system, target, driver="gels").solution[..., 0].to(torch.float32).to(device, dtype)
+
+    n = len(coeffs)
+    pixel = torch.empty(h, w, 3, device=device, dtype=dtype)  # output pixel centres (x, y, 1)
+    pixel[..., 0] = torch.linspace(0.5, w - 0.5, steps=w, device=device, dtype=dtype)
+    pixel[..., 1] = torch.linspace(0.5, h - 0.5, steps=h, device=device, dtype=dtype)[:, None]
+    pixel[..., 2] = 1
+    affine = coeffs[:, :6].view(n, 2, 3).transpose(1, 2) / torch.tensor([0.5 * w, 0.5 * h], device=device, dtype=dtype)
+    projective = torch.cat([coeffs[:, 6:], coeffs.new_ones(n, 1)], dim=1)[:, :, None].expand(n, 3, 2)
+    pixel = pixel.view(1, h * w, 3)
+    return (torch.matmul(pixel, affine) / torch.matmul(pixel, projective) - 1.0).view(n, h, w, 2)
+
+
+def warp(images: torch.Tensor, grid: torch.Tensor, fill: float = 1.0) -> torch.Tensor:
+    """Bilinear sampling of images (N, C, H, W) at ``grid`` (N, H, W, 2), ``fill`` where it leaves the image.
+
+    The blend is torchvision's: ``sampled * inside + (1 - inside) * fill``, with
+    ``inside`` the share of each output pixel's bilinear weight that falls
+    inside the image (computed without gradient, it does not depend on the image).
+    """
+    def sample(x):
+        return nnf.grid_sample(x, grid, mode="bilinear", padding_mode="zeros", align_corners=False)
+
+    with torch.no_grad():
+        inside = sample(images.new_ones(1, 1, *images.shape[2:]).expand(len(images), 1, -1, -1))
+    return sample(images) * inside + (1.0 - inside) * fill
 
 
 def augment_batch(images: torch.Tensor, config: AugmentConfig, generator: torch.Generator) -> torch.Tensor:
-    """The views CLIP sees: ``n_augments`` distorted copies of each view, or the views themselves."""
+    """The views CLIP sees: ``n_augments`` distorted copies of each view (copy-major), or the views themselves."""
     if config.n_augments == 0:
         return images
-    return torch.cat([random_perspective(images, config, generator) for _ in range(config.n_augments)])
+    copies = images.repeat(config.n_augments, 1, 1, 1) if config.n_augments > 1 else images
+    return random_perspective(copies, config, generator)
 
 
 def to_clip_input(images: torch.Tensor, size: int, mean: torch.Tensor, std: torch.Tensor) -> torch.Tensor:

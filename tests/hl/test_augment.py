@@ -1,0 +1,98 @@
+"""The batched random perspective is torchvision's RandomPerspective, image by image, with the same draws."""
+
+import pytest
+import torch
+from torchvision.transforms import InterpolationMode
+from torchvision.transforms.functional import perspective
+
+from hl.augment import augment_batch, perspective_grid, random_corners, random_perspective, warp
+from hl.config import AugmentConfig
+
+
+def corners_of(w, h):
+    return [[0, 0], [w - 1, 0], [w - 1, h - 1], [0, h - 1]]
+
+
+def torchvision_random_perspective(images, config, generator, fill=1.0):
+    """Reference: one torchvision ``perspective`` call per image, drawing as :func:`random_perspective` documents."""
+    _, _, h, w = images.shape
+    out = []
+    for image in images:
+        if torch.rand((), generator=generator).item() >= config.probability:
+            out.append(image)
+            continue
+        end = random_corners(w, h, config.distortion, generator)
+        out.append(perspective(image, corners_of(w, h), end, InterpolationMode.BILINEAR, fill=[fill] * image.shape[0]))
+    return torch.stack(out)
+
+
+@pytest.mark.parametrize("fill", [1.0, 0.25])
+def test_batched_warp_equals_torchvision_perspective_including_fill(fill):
+    torch.manual_seed(0)
+    w, h = 48, 40  # not square: x and y scales must not be swapped
+    images = torch.rand(4, 3, h, w)
+    generator = torch.Generator().manual_seed(3)
+    corners = [random_corners(w, h, 0.5, generator) for _ in range(len(images))]
+    ours = warp(images, perspective_grid(corners, w, h, images.device), fill)
+    theirs = torch.stack([perspective(im, corners_of(w, h), c, InterpolationMode.BILINEAR, fill=[fill] * 3)
+                          for im, c in zip(images, corners)])
+    assert torch.allclose(ours, theirs, atol=1e-5)
+    # the corners do move: a sizeable share of each image is fill, and the warp is not the identity
+    assert ((ours - fill).abs() < 1e-6).float().mean() > 0.05
+    assert (ours - images).abs().mean() > 0.1
+
+
+def test_batched_warp_gradient_equals_torchvision():
+    torch.manual_seed(1)
+    w = h = 32
+    images = torch.rand(3, 3, h, w)
+    weights = torch.randn(3, 3, h, w)
+    corners = [random_corners(w, h, 0.5, torch.Generator().manual_seed(s)) for s in range(3)]
+    x = images.clone().requires_grad_(True)
+    (warp(x, perspective_grid(corners, w, h, x.device)) * weights).sum().backward()
+    y = images.clone().requires_grad_(True)
+    reference = torch.stack([perspective(im, corners_of(w, h), c, InterpolationMode.BILINEAR, fill=[1.0] * 3)
+                             for im, c in zip(y, corners)])
+    (reference * weights).sum().backward()
+    assert torch.allclose(x.grad, y.grad, atol=1e-5)
+
+
+def test_random_perspective_matches_per_image_torchvision_with_the_same_generator():
+    torch.manual_seed(2)
+    images = torch.rand(12, 3, 36, 36)
+    config = AugmentConfig()
+    ours = random_perspective(images, config, torch.Generator().manual_seed(7))
+    theirs = torchvision_random_perspective(images, config, torch.Generator().manual_seed(7))
+    assert torch.allclose(ours, theirs, atol=1e-5)
+    # with p = 0.8 some images are kept exactly and the others are distorted
+    kept = [bool(torch.equal(a, b)) for a, b in zip(ours, images)]
+    assert 0 < sum(kept) < len(images)
+
+
+def test_probability_zero_and_one():
+    images = torch.rand(5, 3, 24, 24)
+    generator = torch.Generator().manual_seed(0)
+    assert torch.equal(random_perspective(images, AugmentConfig(probability=0.0), generator), images)
+    warped = random_perspective(images, AugmentConfig(probability=1.0), generator)
+    assert all(not torch.equal(a, b) for a, b in zip(warped, images))
+
+
+def test_corner_jitter_covers_the_paper_range():
+    generator = torch.Generator().manual_seed(0)
+    w, h = 224, 224
+    limit = int(0.5 * w / 2)  # distortion 0.5: up to a quarter of the side, inclusive
+    moves = torch.tensor([random_corners(w, h, 0.5, generator) for _ in range(400)])  # (400, 4, 2)
+    inward = torch.stack([moves[:, 0, 0], moves[:, 0, 1], w - 1 - moves[:, 1, 0], moves[:, 1, 1],
+                          w - 1 - moves[:, 2, 0], h - 1 - moves[:, 2, 1], moves[:, 3, 0], h - 1 - moves[:, 3, 1]])
+    assert inward.min() == 0 and inward.max() == limit
+
+
+def test_augment_batch_is_copy_major_and_repeatable():
+    images = torch.rand(2, 3, 20, 20)
+    config = AugmentConfig(n_augments=3, probability=1.0)
+    a = augment_batch(images, config, torch.Generator().manual_seed(5))
+    b = augment_batch(images, config, torch.Generator().manual_seed(5))
+    assert a.shape == (6, 3, 20, 20) and torch.equal(a, b)
+    reference = torchvision_random_perspective(images.repeat(3, 1, 1, 1), config, torch.Generator().manual_seed(5))
+    assert torch.allclose(a, reference, atol=1e-5)
+    assert torch.equal(augment_batch(images, AugmentConfig(n_augments=0), torch.Generator()), images)
