@@ -2,7 +2,8 @@
 
 A covered pixel is ``shade * (G + p * (H - G))`` (gray G, highlighter H),
 the background is white. The only differentiable work per iteration is the
-gather from field values to pixels, done here.
+gather from field values to pixels and the scatter of pixel colours into the
+batch of images, both done here, once for all views of an iteration.
 """
 
 from __future__ import annotations
@@ -25,18 +26,30 @@ class Shader:
         self.background = torch.tensor(render.background, dtype=torch.float32, device=device)
 
     def compose(self, pixel_p: list[torch.Tensor], views: list[View]) -> torch.Tensor:
-        """Images (B, 3, R, R) float32 in [0, 1] from per-view pixel probabilities (k_b,)."""
-        images = []
-        for p, view in zip(pixel_p, views):
-            base, highlight = self.base.to(p.dtype), self.highlight.to(p.dtype)
-            color = view.shade[:, None].to(p.dtype) * (base + p[:, None] * (highlight - base))
-            image = self.background.to(p.dtype)[:, None].expand(3, self.size * self.size).clone()
-            image[:, view.pixels] = color.T
-            images.append(image.reshape(3, self.size, self.size))
-        batch = torch.stack(images)
+        """Images (B, 3, R, R) in [0, 1], of ``pixel_p[b].dtype``, from per-view pixel probabilities (k_b,).
+
+        All views' covered pixels are coloured together and scattered into
+        one white batch (one gather in the backward pass, not one per view).
+        """
+        p = torch.cat(pixel_p)
+        dtype, n = p.dtype, self.size * self.size
+        shade = torch.cat([v.shade for v in views]).to(dtype)
+        base, highlight = self.base.to(dtype), self.highlight.to(dtype)
+        color = shade[None] * (base[:, None] + p[None] * (highlight - base)[:, None])  # (3, K)
+        batch = self.background.to(dtype)[None, :, None].expand(len(views), 3, n).contiguous()
+        batch = batch.view(-1).index_copy_(0, _batch_index(views, n), color.reshape(-1))
+        batch = batch.view(len(views), 3, self.size, self.size)
         if self.render.supersample > 1:
             batch = nnf.avg_pool2d(batch, self.render.supersample)
         return batch
+
+
+def _batch_index(views: list[View], n: int) -> torch.Tensor:
+    """Where each covered pixel's three channels go in a flat (B, 3, n) batch: (3 K,) int64, channel-major."""
+    offsets = [v.pixels.long() + b * 3 * n for b, v in enumerate(views)]
+    first = torch.cat(offsets)
+    channels = torch.arange(3, device=first.device)[:, None] * n
+    return (first[None] + channels).reshape(-1)
 
 
 def anchor_values_to_pixels(views: list[View], values: torch.Tensor, union: torch.Tensor,
@@ -51,9 +64,11 @@ def anchor_values_to_pixels(views: list[View], values: torch.Tensor, union: torc
     n_anchors : int
         Total number of anchors M.
     """
-    position = torch.full((n_anchors,), -1, dtype=torch.int64, device=union.device)
-    position[union] = torch.arange(len(union), device=union.device)
-    return [_weighted_gather(values, position[v.anchors][v.local], v.weight) for v in views]
+    if len(union) == n_anchors:  # every anchor evaluated: union is arange(M)
+        at_anchors = values
+    else:  # anchors no view reads stay 0; a (M,) table lets each view gather with its own anchor ids
+        at_anchors = values.new_zeros(n_anchors).index_copy(0, union, values)
+    return [_weighted_gather(at_anchors, v.ids, v.weight) for v in views]
 
 
 def vertex_values_to_pixels(views: list[View], values: torch.Tensor, F: torch.Tensor) -> list[torch.Tensor]:
@@ -66,7 +81,7 @@ def vertex_values_to_pixels(views: list[View], values: torch.Tensor, F: torch.Te
 
 
 def _weighted_gather(values: torch.Tensor, index: torch.Tensor, weight: torch.Tensor) -> torch.Tensor:
-    """``sum_j weight[:, j] * values[index[:, j]]``, (k,) from values (U,), index and weight (k, A).
+    """``sum_j weight[:, j] * values[index[:, j]]``, (k,) from values (U,), index (k, A) int32/int64 and weight (k, A).
 
     ``index_select`` rather than ``values[index]``: its backward is an
     ``index_add_``, which on CPU is deterministic without the slow sorting

@@ -29,27 +29,27 @@ class View:
     pixels : (k,) int32, covered pixels (row-major, at the raster resolution)
     shade : (k,) float32
     anchors : (u,) int64, anchors this view reads (sorted, unique)
-    local : (k, A) int32, per pixel, positions into ``anchors``
+    ids : (k, A) int32, per pixel, the anchor ids it reads
     weight : (k, A) float32
     fid : (k,) int32 and bary : (k, 3) float32, or None
         Kept for rendering per-vertex values exactly when the anchors are
-        not the vertices (otherwise ``anchors[local]`` and ``weight`` are
-        already the face's vertices and barycentrics).
+        not the vertices (otherwise ``ids`` and ``weight`` are already the
+        face's vertices and barycentrics).
     """
 
     angles: np.ndarray
     pixels: torch.Tensor
     shade: torch.Tensor
     anchors: torch.Tensor
-    local: torch.Tensor
+    ids: torch.Tensor
     weight: torch.Tensor
     fid: torch.Tensor | None
     bary: torch.Tensor | None
 
     def vertex_weights(self, F: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Per pixel, the seen face's vertex ids (k, 3) int64 and barycentrics (k, 3) float32."""
+        """Per pixel, the seen face's vertex ids (k, 3) int32 or int64 and barycentrics (k, 3) float32."""
         if self.fid is None:
-            return self.anchors[self.local], self.weight
+            return self.ids, self.weight
         return F[self.fid], self.bary
 
 
@@ -59,15 +59,13 @@ def make_view(rasterizer: Rasterizer, anchors: Anchors, angles, render: RenderCo
     camera = camera_from_view(float(angles[0]), float(angles[1]), render.radius, render.fov)
     g: GBuffer = rasterizer(camera, render.resolution * render.supersample)
     index, weight = anchors.pixel_weights(rasterizer.F, g.fid, g.bary, g.points)
-    used, local = np.unique(index, return_inverse=True)
-    local = local.reshape(index.shape)
 
     def t(a, dtype):
         return torch.as_tensor(np.ascontiguousarray(a), dtype=dtype, device=device)
 
     exact = anchors.exact
     return View(np.asarray(angles, np.float64), t(g.pixels, torch.int32), t(g.shade, torch.float32),
-                t(used, torch.int64), t(local, torch.int32), t(weight, torch.float32),
+                t(np.unique(index), torch.int64), t(index, torch.int32), t(weight, torch.float32),
                 None if exact else t(g.fid, torch.int32), None if exact else t(g.bary, torch.float32))
 
 
