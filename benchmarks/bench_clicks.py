@@ -25,13 +25,20 @@ the guidance keeps pulling to its belief; the clicks must win against it),
     python benchmarks/bench_clicks.py --data human --start grown --limit 2
     python benchmarks/bench_clicks.py --data airplanes --start neighbour --limit 2 --guidance none
 
-Each invocation prints one table; run several (they take minutes each on a CPU).
+Each invocation prints one table (a case takes 3-5 minutes on a 2-core
+CPU). For a matrix split over several invocations, ``--save DIR`` also
+writes one JSON file per case, and ``--summary DIR`` prints the medians over
+all saved cases, one row per data set and start:
+
+    python benchmarks/bench_clicks.py --data human --start shrunk --skip 2 --limit 1 --save results/
+    python benchmarks/bench_clicks.py --summary results/
 """
 
 from __future__ import annotations
 
 import argparse
 import gzip
+import json
 import logging
 import sys
 import time
@@ -145,6 +152,48 @@ def run_case(mesh, labels, part, start, guidance_choice, fit_iterations, refine_
     return truth, wrong, scores, seconds, int(obeyed), len(clicks["include"]) + len(clicks["exclude"])
 
 
+def case_row(name, mesh, truth, wrong, scores, seconds, obeyed, total) -> dict:
+    row = {"mesh": name, "vertices": mesh.n_vertices, "part share": float(truth.mean()),
+           "wrong region IoU": iou(wrong > 0.5, truth)}
+    row.update({click_label(k): scores[k] for k in (0,) + REPORT_AT})
+    row["clicks obeyed"] = f"{obeyed}/{total}"
+    row["s per click"] = float(np.median(seconds)) if seconds else 0.0
+    return row
+
+
+def click_label(k: int) -> str:
+    return f"{k} click{'s' if k != 1 else ''}"
+
+
+def median_row(rows: list[dict], label: str) -> dict:
+    """Medians of the numeric columns of ``rows``; clicks obeyed summed."""
+    row = {key: (float(np.median([r[key] for r in rows])) if isinstance(rows[0][key], (int, float)) else label)
+           for key in rows[0]}
+    row["clicks obeyed"] = f"{sum(int(r['clicks obeyed'].split('/')[0]) for r in rows)}/" \
+                           f"{sum(int(r['clicks obeyed'].split('/')[1]) for r in rows)}"
+    return row
+
+
+def summary(folder: Path) -> None:
+    """One row of medians per (data set, start, guidance, settings) over the cases saved in ``folder``."""
+    groups: dict[tuple, list[dict]] = {}
+    for path in sorted(folder.glob("*.json")):
+        saved = json.loads(path.read_text())
+        groups.setdefault(tuple(saved["setting"].values()), []).append(saved["row"])
+    if not groups:
+        raise SystemExit(f"no saved cases in {folder}")
+    table = []
+    for setting, rows in sorted(groups.items()):
+        data, start, guidance, iterations, radius = setting
+        row = {"data": data, "start": start, "guidance": guidance, "iterations per click": iterations,
+               "radius": radius, "cases": len(rows)}
+        median = median_row(rows, "median")
+        row.update({k: median[k] for k in ["vertices", "wrong region IoU"] + [click_label(k) for k in (0,) + REPORT_AT]})
+        row.update({"clicks obeyed": median["clicks obeyed"], "s per click": median["s per click"]})
+        table.append(row)
+    print_table(table, f"Median vertex IoU to the true part after k clicks, over the cases in {folder}")
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--data", choices=("human", "airplanes"), default="human")
@@ -155,32 +204,37 @@ def main():
     parser.add_argument("--fit-iterations", type=int, default=300)
     parser.add_argument("--iterations", type=int, default=200, help="refinement iterations per click (default 200)")
     parser.add_argument("--radius", type=float, default=None, help="click disk radius (default: hl.refine's)")
+    parser.add_argument("--save", type=Path, metavar="DIR", help="also write each case's row to DIR as JSON")
+    parser.add_argument("--summary", type=Path, metavar="DIR", help="print the medians of the cases saved in DIR")
     args = parser.parse_args()
+    if args.summary is not None:
+        return summary(args.summary)
     if not DATA.exists():
         raise SystemExit(f"no labelled data at {DATA}")
     import hl
 
     logging.getLogger("hl").setLevel(logging.ERROR)
+    options = {"radius": args.radius} if args.radius is not None else {}
+    setting = {"data": args.data, "start": args.start, "guidance": args.guidance, "iterations": args.iterations,
+               "radius": options.get("radius", "default")}
     rows = []
     for name, path, labels, part in list(cases(args.data))[args.skip:args.skip + args.limit]:
         mesh = hl.load_mesh(path)
-        options = {"radius": args.radius} if args.radius is not None else {}
-        truth, wrong, scores, seconds, obeyed, total = run_case(mesh, labels, part, args.start, args.guidance,
-                                                                args.fit_iterations, args.iterations, options)
-        row = {"mesh": name, "vertices": mesh.n_vertices, "part share": float(truth.mean()),
-               "wrong region IoU": iou(wrong > 0.5, truth)}
-        row.update({f"{k} click{'s' if k != 1 else ''}": scores[k] for k in (0,) + REPORT_AT})
-        row["clicks obeyed"] = f"{obeyed}/{total}"
-        row["s per click"] = float(np.median(seconds)) if seconds else 0.0
-        rows.append(row)
+        results = run_case(mesh, labels, part, args.start, args.guidance, args.fit_iterations, args.iterations,
+                           options)
+        rows.append(case_row(name, mesh, *results))
+        scores = results[2]
         print(f"{name}: " + ", ".join(f"{k} {v:.3f}" for k, v in scores.items()), file=sys.stderr, flush=True)
-    mean = {k: (float(np.mean([r[k] for r in rows])) if isinstance(rows[0][k], (int, float)) else "mean")
-            for k in rows[0]}
-    mean["clicks obeyed"] = f"{sum(int(r['clicks obeyed'].split('/')[0]) for r in rows)}/" \
-                            f"{sum(int(r['clicks obeyed'].split('/')[1]) for r in rows)}"
-    print_table(rows + [mean], f"Vertex IoU to the true part after k clicks ({args.data}, start: {args.start}, "
-                               f"guidance: {args.guidance}, {args.iterations} iterations per click, "
-                               f"radius {options.get('radius', 'default')})")
+        if args.save is not None:
+            from hl.atomic import write_text_atomic
+
+            args.save.mkdir(parents=True, exist_ok=True)
+            stem = "-".join(str(v) for v in setting.values()) + f"-{path.stem}"
+            write_text_atomic(args.save / f"{stem}.json", json.dumps({"setting": setting, "row": rows[-1]}))
+    print_table(rows + [median_row(rows, "median")],
+                f"Vertex IoU to the true part after k clicks ({args.data}, start: {args.start}, "
+                f"guidance: {args.guidance}, {args.iterations} iterations per click, "
+                f"radius {setting['radius']})")
 
 
 if __name__ == "__main__":

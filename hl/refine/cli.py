@@ -15,7 +15,7 @@ run directory (default RUN-refined-1, -2, ...); RUN itself is never modified.
 
 examples:
   hl refine runs/cow-hat --include 812,813 --exclude 40 -o runs/cow-hat-2
-  hl refine runs/cow-hat --include-points "0.1,0.52,0.03;0.12,0.5,0.0" --iterations 300
+  hl refine runs/cow-hat --include-points "0.13,0.46,0.73;0.29,-0.1,-0.22" --iterations 300
 
 Clicks are vertex ids in the mesh file's vertex order, or points in the mesh's coordinates, snapped to
 the nearest vertex. Clicks recorded by an earlier refinement of RUN are kept (--forget-clicks drops them),

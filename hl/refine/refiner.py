@@ -41,8 +41,9 @@ class RefineConfig:
     strength: float = 1.0
     """Weight of the click term against the guidance's loss."""
     hold: float = 1.0
-    """Weight of the hold term, which keeps the field away from the clicks where it was (KL divergence
-    to the source's p); without it, the quickest way to obey a click is to shift the whole field."""
+    """Weight of the hold term, which keeps the field where it was away from the clicks (squared change
+    of the log-odds from the source field's); without it, the quickest way to obey a click is to shift
+    the whole field."""
     lr: float = 1e-4
     """Adam learning rate (the paper's). A fresh Adam at a higher rate, such as a TargetGuidance fit's
     2e-3, overshoots: the clicked vertices swing back and forth across the threshold."""
