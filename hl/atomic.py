@@ -3,6 +3,9 @@
 Every writer in hl, edits and segmentation goes through :func:`atomic_path`,
 which hands out a temporary name in the destination folder and renames it
 over the destination only when the block finished without an exception.
+Output folders: a command checks its ``-o`` with :func:`check_output_dir`
+before it loads anything, and creates the missing folders with
+:func:`make_dirs` only once its inputs are good.
 """
 
 from __future__ import annotations
@@ -48,6 +51,75 @@ def check_writable_dir(folder: str | os.PathLike) -> Path:
     except OSError as exc:
         raise InputError(f"{folder}: output folder is not writable ({exc.strerror or type(exc).__name__})") from None
     return folder
+
+
+def _missing_folders(path: Path) -> list[Path]:
+    """``path`` and the folders above it that do not exist, innermost first (a dangling symlink exists)."""
+    missing = []
+    while not (path.exists() or path.is_symlink()) and path != path.parent:
+        missing.append(path)
+        path = path.parent
+    return missing
+
+
+def check_output_dir(folder: str | os.PathLike) -> Path:
+    """Raise :class:`InputError` unless ``folder`` is, or can be made, a folder that files can be written in.
+
+    What a command calls on its ``-o`` (or on the folder ``-o`` names a file
+    in) before it loads anything: missing folders are fine when the nearest
+    existing one above them is a writable folder, since :func:`make_dirs`
+    creates them once the inputs are checked. Creates nothing.
+
+    Examples
+    --------
+    >>> check_output_dir("runs/cow-hat")     # doctest: +SKIP
+    PosixPath('runs/cow-hat')
+    """
+    folder = Path(folder)
+    missing = _missing_folders(folder)
+    existing = missing[-1].parent if missing else folder
+    if not existing.exists():
+        what = "a broken symbolic link" if existing.is_symlink() else "does not exist"
+        raise InputError(f"{existing}: {what} (in the way of the output folder {folder})")
+    if not existing.is_dir():
+        where = "" if existing == folder else f" (cannot create the output folder {folder} there)"
+        raise InputError(f"{existing}: exists and is not a directory{where}")
+    check_writable_dir(existing)
+    return folder
+
+
+def make_dirs(folder: str | os.PathLike) -> list[Path]:
+    """Create ``folder`` and its missing parents; return the folders created, outermost first.
+
+    Call after :func:`check_output_dir` and the input checks, right before
+    writing, so that a command that stops on bad input leaves no new empty
+    folder behind; where something can still fail after this, hand the
+    returned list to :func:`remove_empty_dirs` on the way out.
+    """
+    created: list[Path] = []
+    for path in reversed(_missing_folders(Path(folder))):
+        try:
+            path.mkdir()
+        except FileExistsError:  # made meanwhile by another process: fine if it is a folder
+            if not path.is_dir():
+                remove_empty_dirs(created)
+                raise InputError(f"{path}: exists and is not a directory") from None
+            continue
+        except OSError as exc:
+            remove_empty_dirs(created)
+            raise InputError(f"{path}: cannot create this folder ({exc.strerror or type(exc).__name__})") from None
+        created.append(path)
+    return created
+
+
+def remove_empty_dirs(created: list[Path]) -> None:
+    """Remove the folders of ``created`` (from :func:`make_dirs`) that hold nothing but empty folders."""
+    import shutil
+
+    for folder in reversed(created):
+        if folder.is_dir() and not folder.is_symlink() and all(
+                p.is_dir() and not p.is_symlink() for p in folder.rglob("*")):
+            shutil.rmtree(folder, ignore_errors=True)
 
 
 @contextlib.contextmanager

@@ -46,6 +46,22 @@ def highlight_colors(p: np.ndarray, threshold: float = 0.5) -> np.ndarray:
     return np.concatenate([np.round(rgb * 255), np.full((len(rgb), 1), 255)], axis=1).astype(np.uint8)
 
 
+def highlighted_share(V: np.ndarray, F: np.ndarray, mask: np.ndarray) -> tuple[float, float]:
+    """(share of vertices, share of surface area) in ``mask``; a vertex owns a third of each face it is in.
+
+    Parameters
+    ----------
+    V : (n, 3) float64
+    F : (m, 3) int64
+    mask : (n,) bool
+    """
+    e1, e2 = V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]
+    face_area = 0.5 * np.linalg.norm(np.cross(e1, e2), axis=1)
+    vertex_area = np.bincount(F.ravel(), weights=np.repeat(face_area / 3, 3), minlength=len(V))
+    total = vertex_area.sum()
+    return float(mask.mean()) if len(mask) else 0.0, float(vertex_area[mask].sum() / total) if total > 0 else 0.0
+
+
 @dataclass
 class HighlightedMesh:
     """A triangle mesh with a probability per vertex.
@@ -120,7 +136,11 @@ def save_highlighted(hm: HighlightedMesh, path: str | os.PathLike, threshold: fl
 
 def write_mesh(path: str | os.PathLike, V: np.ndarray, F: np.ndarray, vertex_colors=None,
                face_colors=None, vertex_attributes: dict | None = None) -> Path:
-    """Write a mesh atomically through trimesh, in the format of ``path``'s extension.
+    """Write a mesh atomically, in the format of ``path``'s extension.
+
+    PLY is written by :func:`ply_bytes` with double-precision coordinates, so
+    that an edit leaves the vertices it does not move exactly where they were
+    in the input file; the other formats go through trimesh.
 
     Parameters
     ----------
@@ -132,20 +152,80 @@ def write_mesh(path: str | os.PathLike, V: np.ndarray, F: np.ndarray, vertex_col
     """
     import trimesh
 
-    from .atomic import atomic_path
+    from .atomic import atomic_path, write_bytes_atomic
 
     path = Path(path)
+    if path.suffix.lower() == ".ply":
+        write_bytes_atomic(path, ply_bytes(V, F, vertex_colors, face_colors, vertex_attributes))
+        return path
     mesh = trimesh.Trimesh(V, F, process=False)
     if face_colors is not None:
         mesh.visual = trimesh.visual.ColorVisuals(mesh, face_colors=face_colors)
     elif vertex_colors is not None:
         mesh.visual = trimesh.visual.ColorVisuals(mesh, vertex_colors=vertex_colors)
-    if vertex_attributes and path.suffix.lower() == ".ply":
-        for name, values in vertex_attributes.items():
-            mesh.vertex_attributes[name] = np.asarray(values, dtype=np.float32)
     with atomic_path(path) as tmp:
         mesh.export(tmp, file_type=path.suffix.lower().lstrip("."))
     return path
+
+
+def ply_bytes(V: np.ndarray, F: np.ndarray, vertex_colors=None, face_colors=None,
+              vertex_attributes: dict | None = None) -> bytes:
+    """A binary little-endian PLY file of the mesh, with ``property double x/y/z``.
+
+    trimesh's PLY exporter always writes ``float`` (float32) coordinates,
+    which moves a vertex by up to about 6e-8 of its coordinate; doubles keep
+    every float64 exactly. MeshLab, Blender (its importer reads any PLY
+    scalar type and keeps float32 itself) and trimesh read double ``x``
+    properties; the rest of the layout is trimesh's (``red green blue
+    alpha`` uchar colours, float extra properties, ``list uchar int
+    vertex_indices``), so files read back as before.
+
+    Parameters
+    ----------
+    V : (n, 3) float64
+    F : (m, 3) int64
+    vertex_colors, face_colors : (n, 3 or 4) / (m, 3 or 4) uint8, optional
+        RGB(A); alpha 255 where not given.
+    vertex_attributes : dict of name -> (n,) float, optional
+        Extra vertex properties, stored as float32 (e.g. ``highlight`` = p).
+
+    Returns
+    -------
+    bytes
+    """
+    V, F = np.asarray(V, np.float64), np.asarray(F)
+    header = ["ply", "format binary_little_endian 1.0", f"element vertex {len(V)}"]
+    fields = [(axis, "<f8") for axis in "xyz"]
+    header += [f"property double {axis}" for axis in "xyz"]
+    columns = {axis: V[:, k] for k, axis in enumerate("xyz")}
+    if vertex_colors is not None:
+        fields, header = _add_rgba(fields, header, columns, vertex_colors)
+    for name, values in (vertex_attributes or {}).items():
+        fields.append((name, "<f4"))
+        header.append(f"property float {name}")
+        columns[name] = np.asarray(values, np.float32)
+    vertices = np.empty(len(V), dtype=fields)
+    for name, values in columns.items():
+        vertices[name] = values
+    header += [f"element face {len(F)}", "property list uchar int vertex_indices"]
+    face_fields, face_columns = [("count", "u1"), ("index", "<i4", (3,))], {"count": 3, "index": F}
+    if face_colors is not None:
+        face_fields, header = _add_rgba(face_fields, header, face_columns, face_colors)
+    faces = np.empty(len(F), dtype=face_fields)
+    for name, values in face_columns.items():
+        faces[name] = values
+    header.append("end_header")
+    return ("\n".join(header) + "\n").encode("ascii") + vertices.tobytes() + faces.tobytes()
+
+
+def _add_rgba(fields: list, header: list, columns: dict, colors) -> tuple[list, list]:
+    """PLY ``red green blue alpha`` uchar properties for (k, 3 or 4) uint8 ``colors``."""
+    colors = np.asarray(colors, np.uint8)
+    for k, channel in enumerate(("red", "green", "blue", "alpha")):
+        fields.append((channel, "u1"))
+        header.append(f"property uchar {channel}")
+        columns[channel] = colors[:, k] if k < colors.shape[1] else 255
+    return fields, header
 
 
 def load_highlighted(path: str | os.PathLike, probabilities: str | os.PathLike | None = None) -> HighlightedMesh:

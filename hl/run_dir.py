@@ -7,7 +7,7 @@
       highlight.ply            input geometry, vertex colours (p >= threshold), float property "highlight" = p
       field.safetensors        the field's weights ...
       field.json               ... its normaliser, prompt and classes (load with HighlightField.load)
-      renders/final.png        views of the final highlight
+      renders/final.png        views of the final highlight, captioned with prompt, share and threshold
       renders/progress.png     the highlight at several iterations
       loss.png                 CLIP similarity (or target loss) over iterations
       log.csv                  one row per iteration
@@ -28,15 +28,16 @@ from pathlib import Path
 
 import numpy as np
 
-from .atomic import check_writable_dir, write_text_atomic
+from .atomic import check_output_dir, check_writable_dir, make_dirs, write_text_atomic
 from .checkpoint import CHECKPOINT_FILE, read_checkpoint_meta
 from .config import HighlightConfig, config_from_dict, config_to_dict
 from .errors import InputError
 from .field import HighlightField
-from .highlighted_mesh import GRAY, HIGHLIGHT, HighlightedMesh, highlight_colors, write_mesh, PLY_PROPERTY
+from .highlighted_mesh import (GRAY, HIGHLIGHT, HighlightedMesh, highlight_colors, highlighted_share, write_mesh,
+                               PLY_PROPERTY)
 from .mesh import load_mesh
 from .probabilities import load_probabilities, save_probabilities
-from .render import render_views, save_figure, save_png, tile
+from .render import render_views, save_figure, tile
 
 RUN_FILES = ("probabilities.npy", "highlight.ply", "field.safetensors", "field.json", "config.json", "run.json")
 #: Every file a run writes (relative to the run directory); ``--overwrite`` removes exactly these.
@@ -49,6 +50,8 @@ def prepare_run_dir(run_dir: str | os.PathLike, overwrite: bool = False, create:
 
     With ``create=False`` nothing is touched: the checks run before any
     input is loaded, and the folder is made only once everything loaded.
+    Missing parent folders are fine (``runs/cow-hat`` on a fresh checkout):
+    they are created with the run directory.
     """
     run_dir = Path(run_dir)
     if run_dir.exists() and not run_dir.is_dir():
@@ -63,9 +66,9 @@ def prepare_run_dir(run_dir: str | os.PathLike, overwrite: bool = False, create:
                              f"or --resume {run_dir} to continue it)")
         check_writable_dir(run_dir)
     else:
-        check_writable_dir(run_dir.resolve().parent)
+        check_output_dir(run_dir)
     if create:
-        run_dir.mkdir(exist_ok=True)
+        make_dirs(run_dir)
     return run_dir
 
 
@@ -175,6 +178,23 @@ def _blend(p: np.ndarray) -> np.ndarray:
     return GRAY + np.asarray(p, np.float64)[:, None] * (HIGHLIGHT - GRAY)
 
 
+def final_caption(result, guidance: str) -> str:
+    """What ``renders/final.png`` shows: the prompt (or the guidance), the share highlighted, the threshold.
+
+    Parameters
+    ----------
+    result : Highlight
+        A finished or interrupted highlight.
+    guidance : str
+        Name of its guidance (``"clip"`` shows the prompt).
+    """
+    threshold = result.config.threshold
+    share_v, share_a = highlighted_share(result.mesh.V, result.mesh.F, result.mesh.p >= threshold)
+    what = result.config.prompt if guidance == "clip" else f"{guidance} guidance"
+    return (f"{what}\n{share_v:.1%} of the vertices highlighted ({share_a:.1%} of the surface), "
+            f"p \u2265 {threshold:g}, after {result.iterations_done} iterations")
+
+
 def _write_figures(run_dir: Path, result, highlighter) -> None:
     import matplotlib
 
@@ -186,7 +206,13 @@ def _write_figures(run_dir: Path, result, highlighter) -> None:
     views = np.array([[azim + k * math.pi / 3, elev + math.radians(15)] for k in range(6)])
     images = render_views(V, F, highlight_colors(result.mesh.p, result.config.threshold), views=views,
                           resolution=320, rasterizer=highlighter.rasterizer)
-    save_png(run_dir / "renders" / "final.png", tile(images, 3))
+    grid = tile(images, 3)
+    fig = plt.figure(figsize=(grid.shape[1] / 100, grid.shape[0] / 100))  # one image pixel per figure pixel
+    ax = fig.add_axes((0, 0, 1, 1))
+    ax.imshow(grid)
+    ax.axis("off")
+    ax.set_title(final_caption(result, highlighter.guidance.name), fontsize=11)
+    save_figure(run_dir / "renders" / "final.png", fig)
 
     snapshots = result.snapshots[-7:] if len(result.snapshots) > 7 else result.snapshots
     fig, axes = plt.subplots(1, len(snapshots), figsize=(2.6 * len(snapshots), 2.9), squeeze=False)
