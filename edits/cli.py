@@ -326,7 +326,7 @@ def _output_paths(out: Path) -> list[Path]:
 
 
 def _check_output(ns: argparse.Namespace, steps: list[Step]) -> Path:
-    from hl.atomic import check_writable_dir
+    from hl.atomic import check_output_dir
     from hl.mesh import MESH_EXTENSIONS
 
     if ns.output is None:
@@ -335,7 +335,7 @@ def _check_output(ns: argparse.Namespace, steps: list[Step]) -> Path:
     if out.suffix.lower() not in MESH_EXTENSIONS:
         raise InputError(f"{out}: unsupported output format '{out.suffix or '(none)'}' "
                          f"(use one of {', '.join(MESH_EXTENSIONS)})")
-    check_writable_dir(out.parent if str(out.parent) else Path("."))
+    check_output_dir(out.parent)  # missing folders are made by run() right before writing
     inputs = [p.resolve() for p in _input_paths(ns, steps)]
     for written in _output_paths(out):
         target = written.resolve()
@@ -449,6 +449,9 @@ def run(steps: list[Step], ns: argparse.Namespace) -> list[Path]:
         log.info("STL has no shared vertices: writing one vertex per face corner "
                  "(%s lines up with the file as it reloads)", _output_paths(out)[1].name)
         hm = _as_soup(hm)
+    from hl.atomic import make_dirs
+
+    make_dirs(out.parent)
     written = hm.save(out)
     if hm.field is None:
         log.info("no field rides with %s: later edits that create vertices will interpolate p", out)

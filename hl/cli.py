@@ -83,11 +83,9 @@ def _highlight(args) -> int:
     from .errors import InputError
     from .highlighter import Interrupted, highlight, resume
     from .mesh import load_mesh
-    from .atomic import check_writable_dir
     from .run_dir import prepare_run_dir
 
     progress = not args.no_progress
-    made_parent = None
     try:
         if args.resume:
             given = [name for name in _FIXED_BY_RUN if getattr(args, name) not in (None, False, "paper")]
@@ -108,14 +106,9 @@ def _highlight(args) -> int:
                 run_dir = Path(args.output)
             else:
                 run_dir = Path("runs") / f"{mesh_path.stem}-{args.region.replace(' ', '_').replace('/', '_')}"
-            if not args.output and not run_dir.parent.exists():
-                check_writable_dir(".")
-                made_parent = run_dir.parent  # the default runs/ folder: made here, removed again if left empty
-            else:
-                prepare_run_dir(run_dir, overwrite=args.overwrite, create=False)
+            # missing folders of -o (runs/ on a fresh checkout) are made by highlight() once mesh and CLIP load
+            prepare_run_dir(run_dir, overwrite=args.overwrite, create=False)
             mesh = load_mesh(mesh_path)  # a bad mesh stops here, before anything is written
-            if made_parent is not None:
-                made_parent.mkdir()
             result = highlight(mesh, config=config, run_dir=run_dir, progress=progress, overwrite=args.overwrite)
     except Interrupted as stopped:
         where = stopped.checkpoint.parent if stopped.checkpoint is not None else None
@@ -123,9 +116,6 @@ def _highlight(args) -> int:
               f"resumable checkpoint are in {where}; continue with: hl highlight --resume {where}",
               file=sys.stderr)
         return EXIT_INTERRUPTED
-    finally:
-        if made_parent is not None and made_parent.is_dir() and not any(made_parent.iterdir()):
-            made_parent.rmdir()
     share = float(result.mask.mean())
     print(f"{run_dir}: {result.mask.sum()} of {len(result.mask)} vertices highlighted ({share:.1%}); "
           f"see {run_dir / 'renders' / 'final.png'}")
@@ -139,7 +129,7 @@ def _render(args) -> int:
     from .normalize import UP_AXES
     from .probabilities import load_probabilities
     from .render import render_grid, save_png
-    from .atomic import check_writable_dir
+    from .atomic import check_output_dir, make_dirs
 
     if bool(args.mesh) == bool(args.example):
         raise InputError("give a mesh file or --example NAME (exactly one)")
@@ -154,7 +144,7 @@ def _render(args) -> int:
         raise InputError(f"{out}: output must be a .png file")
     if out.is_dir():
         raise InputError(f"{out}: is a directory, expected a .png file name")
-    check_writable_dir(out.parent if str(out.parent) else ".")
+    check_output_dir(out.parent)  # missing folders are made only once the inputs loaded
     mesh_path = Path(args.mesh) if args.mesh else _example_mesh(args.example)
     mesh = load_mesh(mesh_path)
     colors = None
@@ -165,6 +155,7 @@ def _render(args) -> int:
         colors = highlight_colors(load_probabilities(source, mesh.n_vertices))
     image = render_grid(mesh.V, mesh.F, vertex_colors=colors, n_views=args.views, resolution=args.resolution,
                         up=args.up, columns=min(args.views, 4))
+    make_dirs(out.parent)
     save_png(out, image)
     print(f"wrote {out}")
     return 0

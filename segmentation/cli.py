@@ -51,7 +51,7 @@ def build_parser() -> argparse.ArgumentParser:
     source.add_argument("--names", nargs="+", metavar="NAME",
                         help="class names (default: the regions, the .npy file names, or each run's region)")
     parser.add_argument("-o", "--out", metavar="OUT_DIR", default=None,
-                        help="output folder, created if missing (default: ./<mesh name>_segmentation)")
+                        help="output folder, created with its missing parents (default: ./<mesh name>_segmentation)")
     cut = parser.add_argument_group("graph cut")
     cut.add_argument("--smoothness", "--lambda", type=float, default=SMOOTHNESS, metavar="λ",
                      help=f"weight of the boundary term; 0 = per-face argmax (default {SMOOTHNESS:g})")
@@ -111,14 +111,6 @@ def _load_runs(run_dirs, mesh) -> tuple[list, list]:
     return maps, names
 
 
-def _remove_empty_tree(folder: Path) -> None:
-    """Delete ``folder`` if it holds nothing but (nested) empty folders."""
-    if folder.is_dir() and not any(p.is_file() or p.is_symlink() for p in folder.rglob("*")):
-        import shutil
-
-        shutil.rmtree(folder)
-
-
 def _print_table(seg, out_dir: Path, stream=None) -> None:
     stream = stream if stream is not None else sys.stdout
     share = seg.area_share()
@@ -164,7 +156,6 @@ def _body(argv: Sequence[str] | None) -> int:
     if out_dir.is_dir() and any(out_dir.iterdir()) and not args.overwrite:
         reuse = f", or reuse its highlights with --runs {out_dir}/runs/*" if (out_dir / "runs").is_dir() else ""
         raise InputError(f"{out_dir}: output folder is not empty (pass --overwrite to replace its contents{reuse})")
-    existed = out_dir.exists()
 
     sources = {}
     if args.regions:
@@ -175,14 +166,15 @@ def _body(argv: Sequence[str] | None) -> int:
         from .regions import highlight_classes
 
         config = config_from_args(args, object=args.object)
-        out_dir.mkdir(exist_ok=True)
+        from hl.atomic import make_dirs, remove_empty_dirs
+
+        created = make_dirs(out_dir)
         try:
             P, dirs = highlight_classes(mesh, args.object, args.regions, config, names=names, jobs=args.jobs,
                                         run_root=out_dir / "runs", progress=not args.no_progress,
                                         overwrite=args.overwrite)
-        except InputError:
-            if not existed:  # a bad option (e.g. unreachable CLIP weights) leaves nothing behind
-                _remove_empty_tree(out_dir)
+        except InputError:  # a bad option (e.g. unreachable CLIP weights) leaves no new folder behind
+            remove_empty_dirs(created)
             raise
         maps = P
         sources = {n: str(d) for n, d in zip(names, dirs)}

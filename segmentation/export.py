@@ -91,32 +91,21 @@ def submesh(V: np.ndarray, F: np.ndarray, face_mask: np.ndarray) -> tuple[np.nda
 
 
 def check_out_dir(out_dir: str | os.PathLike) -> Path:
-    """Raise :class:`InputError` unless ``out_dir`` can be created or written into.
+    """Raise :class:`InputError` unless ``out_dir`` can be created (with missing parents) or written into.
 
-    Writes nothing: the check creates and removes one temporary file (``os.access``
-    alone says yes to root, even for ``/proc``).
+    Writes nothing (:func:`hl.atomic.check_output_dir`).
     """
-    import tempfile
+    from hl.atomic import check_output_dir
 
-    out_dir = Path(out_dir)
-    if out_dir.exists() and not out_dir.is_dir():
-        raise InputError(f"{out_dir}: exists and is not a directory")
-    target = out_dir if out_dir.is_dir() else out_dir.resolve().parent
-    if not target.is_dir():
-        raise InputError(f"{target}: output folder does not exist")
-    try:
-        fd, probe = tempfile.mkstemp(prefix=".hl-segment-probe.", dir=target)
-        os.close(fd)
-        os.unlink(probe)
-    except OSError:
-        raise InputError(f"{target}: output folder is not writable") from None
-    return out_dir
+    return check_output_dir(out_dir)
 
 
 def _prepare_out_dir(out_dir: Path) -> Path:
+    from hl.atomic import make_dirs
+
     check_out_dir(out_dir)
+    make_dirs(out_dir)
     try:
-        out_dir.mkdir(exist_ok=True)
         (out_dir / "parts").mkdir(exist_ok=True)
         (out_dir / "renders").mkdir(exist_ok=True)
     except OSError as exc:
@@ -132,7 +121,7 @@ def export_segmentation(seg, out_dir: str | os.PathLike, render: bool = True, up
     ----------
     seg : Segmentation
     out_dir : path
-        Created if missing (its parent must exist).
+        Created if missing, with its missing parents.
     render : bool
         Also write ``renders/segmentation.png``.
     up : str

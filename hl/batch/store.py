@@ -27,7 +27,7 @@ import time
 import uuid
 from pathlib import Path
 
-from ..atomic import check_writable_dir, write_bytes_atomic
+from ..atomic import check_output_dir, write_bytes_atomic
 from ..errors import InputError
 from .worker import LOG_FILE, read_folder, safe_relative
 
@@ -81,10 +81,7 @@ class Store:
         """Raise InputError unless ROOT is, or can be made, a writable folder (touches nothing)."""
         if self.root.exists() and not self.root.is_dir():
             raise InputError(f"{self.root}: exists and is not a folder (-o ROOT is where the job folders go)")
-        existing = self.root.resolve()
-        while not existing.exists():  # the folders that open() will create
-            existing = existing.parent
-        check_writable_dir(existing)
+        check_output_dir(self.root)  # missing folders are made by open()
 
     def open(self) -> None:
         """Create ROOT, take its lock (one ``hl batch`` at a time), tidy interrupted installations."""

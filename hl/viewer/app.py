@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
+from ..highlighted_mesh import highlighted_share
 from .colors import MODE_LABELS
 from .export import export_mask, mask_of
 from .items import RUN, SEGMENTATION, Item, load_item
@@ -652,15 +653,6 @@ def run_cameras_of(item: Item):
     from .cameras import run_cameras
 
     return run_cameras(item.config) if item.config else (None, [], False)
-
-
-def highlighted_share(V: np.ndarray, F: np.ndarray, mask: np.ndarray) -> tuple[float, float]:
-    """(share of vertices, share of surface area) in ``mask``; a vertex owns a third of each face it is in."""
-    e1, e2 = V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]
-    face_area = 0.5 * np.linalg.norm(np.cross(e1, e2), axis=1)
-    vertex_area = np.bincount(F.ravel(), weights=np.repeat(face_area / 3, 3), minlength=len(V))
-    total = vertex_area.sum()
-    return float(mask.mean()) if len(mask) else 0.0, float(vertex_area[mask].sum() / total) if total > 0 else 0.0
 
 
 def _run_summary(item: Item) -> str:

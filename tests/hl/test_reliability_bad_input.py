@@ -457,19 +457,23 @@ def unwritable(tmp_path):
         locked.chmod(0o700)
 
 
-def test_output_folder_does_not_exist(inputs, out, capsys):
-    missing = out / "no" / "such"
+def test_output_folder_that_cannot_be_created(inputs, tmp_path, capsys):
+    # missing folders of -o are created (tests/hl/test_output_parents.py), but not through a file
+    blocker = tmp_path / "blocker"
+    blocker.write_text("a file, not a folder")
+    missing = blocker / "no" / "such"
     code, err = run("hl", ["highlight", inputs / "good.obj", "--object", "ball", "--region", "top",
                            "-o", missing / "run", *TINY], capsys)
-    expect_error(code, err, "hl", str(missing), "does not exist")
+    expect_error(code, err, "hl", str(blocker), "is not a directory")
     code, err = run("hl", ["render", inputs / "good.obj", "-o", missing / "x.png"], capsys)
-    expect_error(code, err, "hl", str(missing), "does not exist")
+    expect_error(code, err, "hl", str(blocker), "is not a directory")
     code, err = run("hl-edit", ["extrude", inputs / "good.obj", "--probabilities", inputs / "p_good.npy",
                                 "-o", missing / "x.ply"], capsys)
-    expect_error(code, err, "hl-edit", str(missing), "does not exist")
+    expect_error(code, err, "hl-edit", str(blocker), "is not a directory")
     code, err = run("hl-segment", [inputs / "good.obj", "--probabilities", inputs / "p_good.npy",
                                    "-o", missing / "seg"], capsys)
-    expect_error(code, err, "hl-segment", "does not exist")
+    expect_error(code, err, "hl-segment", str(blocker), "is not a directory")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["blocker"]
 
 
 def test_output_folder_not_writable(inputs, unwritable, capsys):
