@@ -14,20 +14,22 @@ boundaries prefer the mesh's concave creases::
     P, runs = seg.highlight_classes(mesh, object="person", regions=["head", "torso", "legs"])
 
 Pure functions on arrays underneath: :func:`face_graph`, :func:`alpha_expansion`,
+:func:`multilevel_expansion` (its coarse-to-fine form, the default on large meshes),
 :func:`merge_small_parts`, :func:`export_segmentation`.
 """
 
 from .alpha_expansion import ExpansionResult, alpha_expansion, expansion_move, potts_energy
 from .cleanup import connected_parts, merge_small_parts
 from .graph import FaceGraph, face_graph, shared_edges
+from .multilevel import multilevel_expansion
 from .segment import SMOOTHNESS, Segmentation, segment, vertex_labels
 from .unary import data_costs, face_probabilities, normalize_rows, with_none_class
 
 __all__ = [
     "ExpansionResult", "FaceGraph", "SMOOTHNESS", "Segmentation", "alpha_expansion", "connected_parts",
     "data_costs", "expansion_move", "export_segmentation", "face_graph", "face_probabilities",
-    "highlight_classes", "merge_small_parts", "normalize_rows", "potts_energy", "segment", "shared_edges",
-    "vertex_labels", "with_none_class",
+    "highlight_classes", "merge_small_parts", "multilevel_expansion", "normalize_rows", "potts_energy", "segment",
+    "shared_edges", "vertex_labels", "with_none_class",
 ]
 
 

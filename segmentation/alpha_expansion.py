@@ -48,6 +48,8 @@ class ExpansionResult:
         Energy after every move, accepted or not (the running minimum).
     seconds : float
         Wall time.
+    solver : str
+        ``"plain"`` (this module) or ``"multilevel"`` (:mod:`segmentation.multilevel`).
     """
 
     labels: np.ndarray
@@ -58,6 +60,7 @@ class ExpansionResult:
     accepted: int
     energies: list = field(default_factory=list)
     seconds: float = 0.0
+    solver: str = "plain"
 
 
 def potts_energy(labels: np.ndarray, unary: np.ndarray, edges: np.ndarray, weights: np.ndarray) -> float:

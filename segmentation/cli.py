@@ -30,7 +30,8 @@ def build_parser() -> argparse.ArgumentParser:
     from hl.cli_options import add_highlight_options
 
     from .graph import CONVEX_WEIGHT
-    from .segment import SMOOTHNESS
+    from .multilevel import PLAIN_BELOW
+    from .segment import SMOOTHNESS, SOLVERS
 
     parser = argparse.ArgumentParser(
         prog=PROG,
@@ -60,6 +61,10 @@ def build_parser() -> argparse.ArgumentParser:
     cut.add_argument("--min-part", type=float, default=0.0, metavar="FRACTION",
                      help="merge connected parts smaller than this share of the surface area into their "
                           "best neighbour, e.g. 0.005 (default 0: off)")
+    cut.add_argument("--solver", choices=SOLVERS, default="auto",
+                     help="alpha-expansion on the whole graph ('plain', the reference) or coarse-to-fine "
+                          "('multilevel', within 0.5%% of plain's energy, many times faster on large meshes); "
+                          f"default 'auto': multilevel above {PLAIN_BELOW} faces")
     cut.add_argument("--convex-weight", type=float, default=CONVEX_WEIGHT, metavar="W",
                      help=f"how strongly convex creases attract cuts relative to concave ones (default {CONVEX_WEIGHT:g})")
     run = parser.add_argument_group("runs")
@@ -191,7 +196,7 @@ def _body(argv: Sequence[str] | None) -> int:
             args.up = _run_up_axis(args.runs[0])
 
     seg = segment(mesh.V, mesh.F, maps, names=names, smoothness=args.smoothness, none_label=args.none_label,
-                  min_part=args.min_part, convex_weight=args.convex_weight)
+                  min_part=args.min_part, convex_weight=args.convex_weight, solver=args.solver)
     from .export import export_segmentation
 
     export_segmentation(seg, out_dir, render=not args.no_render, up=args.up or "y", sources=sources,

@@ -190,7 +190,7 @@ def export_segmentation(seg, out_dir: str | os.PathLike, render: bool = True, up
             "smoothness": seg.smoothness, "energy_before": seg.energy_before,
             "energy_after": seg.energy_after, "energy_final": seg.energy_final,
             "cycles": seg.cycles, "moves": seg.moves, "seconds": round(seg.seconds, 4),
-            "min_part": seg.min_part, "none_label": NONE_NAME in names,
+            "min_part": seg.min_part, "none_label": NONE_NAME in names, "solver": seg.solver,
             "face_probability": "mean of the face's vertex probabilities",
         },
     }

@@ -13,12 +13,15 @@ with ``a_f`` the face's share of the area, ``q_f`` its normalised class
 probabilities (:mod:`segmentation.unary`) and ``w_fg`` the crease-aware
 edge weight (:mod:`segmentation.graph`). Minimised by alpha-expansion
 (:mod:`segmentation.alpha_expansion`), started from the per-face argmax (without its
-specks of a few faces, when that is cheaper).
+specks of a few faces, when that is cheaper); on graphs of more than
+:data:`~segmentation.multilevel.PLAIN_BELOW` faces by its coarse-to-fine form
+(:mod:`segmentation.multilevel`), which reaches nearly the same energy many times faster.
 """
 
 from __future__ import annotations
 
 import logging
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -28,12 +31,16 @@ from hl.errors import InputError
 from .alpha_expansion import alpha_expansion, potts_energy
 from .cleanup import connected_parts, merge_small_parts
 from .graph import CONVEX_WEIGHT, FaceGraph, face_graph
+from .multilevel import PLAIN_BELOW, multilevel_expansion
 from .unary import NONE_NAME, data_costs, face_probabilities, normalize_rows, stack_probabilities, with_none_class
 
 log = logging.getLogger("segmentation")
 
 #: Default λ, calibrated with benchmarks/eval_segmentation.py on degraded ground truth.
 SMOOTHNESS = 0.02
+#: Graph-cut solvers: "auto" = coarse-to-fine above multilevel.PLAIN_BELOW faces, plain below;
+#: "plain" = alpha-expansion on the whole graph (the reference); "multilevel" = coarse-to-fine always.
+SOLVERS = ("auto", "plain", "multilevel")
 
 
 @dataclass
@@ -65,6 +72,11 @@ class Segmentation:
         Graph cut wall time.
     min_part : float
         Clean-up threshold used (fraction of the area; 0 = none).
+    solver : str
+        The solver that ran: ``"plain"`` or ``"multilevel"``.
+    timings : dict of str -> float
+        Seconds spent in each stage of :func:`segment`: ``validation``, ``unary``
+        (data term), ``graph`` (face graph), ``cut`` (start, solver, clean-up).
     """
 
     V: np.ndarray
@@ -81,6 +93,8 @@ class Segmentation:
     moves: int
     seconds: float
     min_part: float = 0.0
+    solver: str = "plain"
+    timings: dict = field(default_factory=dict)
     graph: FaceGraph | None = field(default=None, repr=False)
 
     @property
@@ -110,8 +124,8 @@ class Segmentation:
 
     def summary(self) -> str:
         """One line: energies, cycles, time."""
-        text = (f"graph cut (λ={self.smoothness:g}): energy {self.energy_before:.6g} -> {self.energy_after:.6g} "
-                f"in {self.cycles} cycles ({self.moves} moves, {self.seconds:.2f} s)")
+        text = (f"graph cut (λ={self.smoothness:g}, {self.solver}): energy {self.energy_before:.6g} -> "
+                f"{self.energy_after:.6g} in {self.cycles} cycles ({self.moves} moves, {self.seconds:.2f} s)")
         if self.min_part > 0:
             text += f"; after merging parts < {self.min_part:g} of the area: {self.energy_final:.6g}"
         return text
@@ -121,6 +135,19 @@ class Segmentation:
         from .export import export_segmentation
 
         return export_segmentation(self, out_dir, render=render)
+
+
+class _Stopwatch:
+    """Seconds per named stage: ``lap(name)`` adds the time since the previous lap to ``laps[name]``."""
+
+    def __init__(self):
+        self.laps: dict = {}
+        self._last = time.perf_counter()
+
+    def lap(self, name: str) -> None:
+        now = time.perf_counter()
+        self.laps[name] = self.laps.get(name, 0.0) + now - self._last
+        self._last = now
 
 
 def vertex_labels(F: np.ndarray, labels: np.ndarray, area: np.ndarray, n_vertices: int, n_classes: int) -> np.ndarray:
@@ -159,7 +186,8 @@ def check_names(names, n_classes: int, none_label: bool = False) -> list:
 
 def segment(V, F, probabilities, names=None, smoothness: float = SMOOTHNESS, none_label: bool = False,
             min_part: float = 0.0, convex_weight: float = CONVEX_WEIGHT, clamp: float | None = None,
-            graph: FaceGraph | None = None, max_cycles: int = 20) -> Segmentation:
+            graph: FaceGraph | None = None, max_cycles: int = 20, solver: str = "auto",
+            seed: int = 0) -> Segmentation:
     """Label every face with one of K classes from K per-vertex probability maps.
 
     Parameters
@@ -185,6 +213,14 @@ def segment(V, F, probabilities, names=None, smoothness: float = SMOOTHNESS, non
     graph : FaceGraph, optional
         Reuse a graph already built for (V, F).
     max_cycles : int
+    solver : {"auto", "plain", "multilevel"}
+        ``"plain"``: alpha-expansion on the whole graph. ``"multilevel"``:
+        coarse-to-fine alpha-expansion (:mod:`segmentation.multilevel`), within
+        0.5 % of plain's energy on the benchmark's hard maps, 10-30x faster on 1M
+        faces. ``"auto"`` (default): multilevel above ``multilevel.PLAIN_BELOW``
+        faces, plain below.
+    seed : int
+        Of the multilevel solver's clusters (same seed, same labels).
 
     Returns
     -------
@@ -198,6 +234,7 @@ def segment(V, F, probabilities, names=None, smoothness: float = SMOOTHNESS, non
     """
     from hl.mesh import validate_mesh
 
+    clock = _Stopwatch()
     mesh = validate_mesh(V, F)
     V, F = mesh.V, mesh.F
     if isinstance(probabilities, np.ndarray) and probabilities.ndim == 1:
@@ -210,19 +247,25 @@ def segment(V, F, probabilities, names=None, smoothness: float = SMOOTHNESS, non
         raise InputError(f"smoothness must be a number >= 0, got {smoothness}")
     if not (0 <= min_part < 1):
         raise InputError(f"min_part must lie in [0, 1), got {min_part}")
+    if solver not in SOLVERS:
+        raise InputError(f"solver must be one of {', '.join(SOLVERS)}, got {solver!r}")
+    clock.lap("validation")
 
     Q = face_probabilities(F, P)
     if none_label:
         Q = with_none_class(Q)
         names = names + [NONE_NAME]
     Q = normalize_rows(Q)
+    clock.lap("unary")
     if graph is None:
         graph = face_graph(V, F, convex_weight)
     elif graph.n_faces != len(F):
         raise ValueError("graph was built for another mesh")
+    clock.lap("graph")
     unary = data_costs(Q, graph.area, clamp)
     weights = float(smoothness) * graph.weight
     argmax = np.argmax(Q, axis=1).astype(np.int64)
+    clock.lap("unary")
 
     init = argmax
     if smoothness > 0:
@@ -232,16 +275,21 @@ def segment(V, F, probabilities, names=None, smoothness: float = SMOOTHNESS, non
         despeckled = merge_small_parts(argmax, graph.edges, graph.length, graph.area, 1e-4)
         if potts_energy(despeckled, unary, graph.edges, weights) < potts_energy(argmax, unary, graph.edges, weights):
             init = despeckled
-    result = alpha_expansion(unary, graph.edges, weights, init=init, max_cycles=max_cycles)
+    if solver == "plain":
+        result = alpha_expansion(unary, graph.edges, weights, init=init, max_cycles=max_cycles)
+    else:
+        result = multilevel_expansion(unary, graph.edges, weights, init=init, max_cycles=max_cycles, seed=seed,
+                                      plain_below=0 if solver == "multilevel" else PLAIN_BELOW)
     labels = result.labels
     before = potts_energy(argmax, unary, graph.edges, weights)
     final = result.energy_after
     if min_part > 0:
         labels = merge_small_parts(labels, graph.edges, graph.length, graph.area, min_part)
         final = potts_energy(labels, unary, graph.edges, weights)
+    clock.lap("cut")
     seg = Segmentation(V=V, F=F, labels=labels, names=names, face_probabilities=Q, argmax=argmax,
                        smoothness=float(smoothness), energy_before=before, energy_after=result.energy_after,
                        energy_final=final, cycles=result.cycles, moves=result.moves, seconds=result.seconds,
-                       min_part=float(min_part), graph=graph)
+                       min_part=float(min_part), solver=result.solver, timings=clock.laps, graph=graph)
     log.debug("%s", seg.summary())
     return seg
