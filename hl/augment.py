@@ -73,15 +73,17 @@ def perspective_grid(corners: list[list[list[int]]], w: int, h: int, device: tor
     target = start.reshape(1, 8, 1).expand(len(end), 8, 1)
     coeffs = torch.linalg.lstsq(system, target, driver="gels").solution[..., 0].to(torch.float32).to(device, dtype)
 
-    n = len(coeffs)
-    pixel = torch.empty(h, w, 3, device=device, dtype=dtype)  # output pixel centres (x, y, 1)
-    pixel[..., 0] = torch.linspace(0.5, w - 0.5, steps=w, device=device, dtype=dtype)
-    pixel[..., 1] = torch.linspace(0.5, h - 0.5, steps=h, device=device, dtype=dtype)[:, None]
-    pixel[..., 2] = 1
-    affine = coeffs[:, :6].view(n, 2, 3).transpose(1, 2) / torch.tensor([0.5 * w, 0.5 * h], device=device, dtype=dtype)
-    projective = torch.cat([coeffs[:, 6:], coeffs.new_ones(n, 1)], dim=1)[:, :, None].expand(n, 3, 2)
-    pixel = pixel.view(1, h * w, 3)
-    return (torch.matmul(pixel, affine) / torch.matmul(pixel, projective) - 1.0).view(n, h, w, 2)
+    # output pixel centres (px, py) against per-image coefficients (N, 1, 1), elementwise: torchvision's
+    # (H W, 3) x (3, 2) matmul does the same sums but is slow for an inner size of 3
+    px = torch.linspace(0.5, w - 0.5, steps=w, device=device, dtype=dtype)[None, None, :]
+    py = torch.linspace(0.5, h - 0.5, steps=h, device=device, dtype=dtype)[None, :, None]
+    theta = coeffs[:, :6] / torch.tensor([0.5 * w] * 3 + [0.5 * h] * 3, device=device, dtype=dtype)  # to [0, 2]
+    a, b, c, d, e, f = (theta[:, i, None, None] for i in range(6))
+    g, k = coeffs[:, 6, None, None], coeffs[:, 7, None, None]
+    denominator = g * px + k * py + 1
+    grid_x = (a * px + b * py + c) / denominator - 1.0
+    grid_y = (d * px + e * py + f) / denominator - 1.0
+    return torch.stack([grid_x, grid_y], dim=-1)
 
 
 def warp(images: torch.Tensor, grid: torch.Tensor, fill: float = 1.0) -> torch.Tensor:

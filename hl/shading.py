@@ -29,27 +29,20 @@ class Shader:
         """Images (B, 3, R, R) in [0, 1], of ``pixel_p[b].dtype``, from per-view pixel probabilities (k_b,).
 
         All views' covered pixels are coloured together and scattered into
-        one white batch (one gather in the backward pass, not one per view).
+        three white (B R R,) colour planes, one index for all channels (one
+        gather in the backward pass, not one per view and channel).
         """
         p = torch.cat(pixel_p)
-        dtype, n = p.dtype, self.size * self.size
+        dtype, b, n = p.dtype, len(views), self.size * self.size
         shade = torch.cat([v.shade for v in views]).to(dtype)
         base, highlight = self.base.to(dtype), self.highlight.to(dtype)
-        color = shade[None] * (base[:, None] + p[None] * (highlight - base)[:, None])  # (3, K)
-        batch = self.background.to(dtype)[None, :, None].expand(len(views), 3, n).contiguous()
-        batch = batch.view(-1).index_copy_(0, _batch_index(views, n), color.reshape(-1))
-        batch = batch.view(len(views), 3, self.size, self.size)
+        color = shade * (base[:, None] + p * (highlight - base)[:, None])  # (3, K)
+        where = torch.cat([v.pixels.long() + i * n for i, v in enumerate(views)])  # (K,) into the B n pixels
+        planes = self.background.to(dtype)[:, None].expand(3, b * n).contiguous().index_copy_(1, where, color)
+        batch = planes.view(3, b, self.size, self.size).transpose(0, 1).contiguous()
         if self.render.supersample > 1:
             batch = nnf.avg_pool2d(batch, self.render.supersample)
         return batch
-
-
-def _batch_index(views: list[View], n: int) -> torch.Tensor:
-    """Where each covered pixel's three channels go in a flat (B, 3, n) batch: (3 K,) int64, channel-major."""
-    offsets = [v.pixels.long() + b * 3 * n for b, v in enumerate(views)]
-    first = torch.cat(offsets)
-    channels = torch.arange(3, device=first.device)[:, None] * n
-    return (first[None] + channels).reshape(-1)
 
 
 def anchor_values_to_pixels(views: list[View], values: torch.Tensor, union: torch.Tensor,
