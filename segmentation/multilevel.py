@@ -5,8 +5,8 @@ cost is its share of the area, its edges' weights are lengths), so labels
 are decided by sums of data over large areas. Plain alpha-expansion makes
 every such decision with a min cut of the whole fine graph, and
 Boykov-Kolmogorov max-flow slows down badly when augmenting paths are long:
-on a 1.3M-face sphere with ambiguous, noisy maps a single move takes up to
-30 s (``benchmarks/bench_graphcut.py``).
+on a 1.3M-face sphere with weak, noisy maps its 43 moves take 272 s
+(``benchmarks/bench_graphcut.py``).
 
 How (:func:`multilevel_expansion`):
 
@@ -41,7 +41,7 @@ How (:func:`multilevel_expansion`):
 The result is a local minimum of these restricted moves, not the fixed
 point of plain alpha-expansion, and it is never worse than the start it is
 given (``init``). On the benchmark's hard 1.3M-face maps its energy is within
-0.15 % of plain alpha-expansion's at a tenth to a thirtieth of the time
+0.14 % of plain alpha-expansion's in 5-6 s, where plain takes 20-272 s
 (``docs/segmentation.md``); graphs of at most ``plain_below`` nodes, and
 problems without smoothness, are handed to plain alpha-expansion, so small
 problems get exactly its answer.

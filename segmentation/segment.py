@@ -216,8 +216,8 @@ def segment(V, F, probabilities, names=None, smoothness: float = SMOOTHNESS, non
     solver : {"auto", "plain", "multilevel"}
         ``"plain"``: alpha-expansion on the whole graph. ``"multilevel"``:
         coarse-to-fine alpha-expansion (:mod:`segmentation.multilevel`), within
-        0.5 % of plain's energy on the benchmark's hard maps, 10-30x faster on 1M
-        faces. ``"auto"`` (default): multilevel above ``multilevel.PLAIN_BELOW``
+        0.14 % of plain's energy on the benchmark's hard 1.3M-face maps and 3.5-47x
+        faster there. ``"auto"`` (default): multilevel above ``multilevel.PLAIN_BELOW``
         faces, plain below.
     seed : int
         Of the multilevel solver's clusters (same seed, same labels).
