@@ -37,7 +37,6 @@ all saved cases, one row per data set and start:
 from __future__ import annotations
 
 import argparse
-import gzip
 import json
 import logging
 import sys
@@ -47,31 +46,13 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).parent))
-from common import print_table  # noqa: E402
+from common import DATA, labelled_cases, print_table  # noqa: E402
 from target_recovery import face_part_to_vertices  # noqa: E402
 
-DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "labelled"
 REPORT_AT = (1, 3, 5, 10)
 STARTS = ("neighbour", "grown", "shrunk")
 #: Dilation / erosion distance of the grown and shrunk starts, share of the bounding-box diagonal.
 MARGIN = 0.05
-
-
-def cases(data: str):
-    """(name, mesh path, face labels, true part id) per labelled mesh of ``data``."""
-    if data == "human":
-        human = DATA / "psb" / "Human"
-        for mesh in sorted(human.glob("*.off"), key=lambda p: int(p.stem)):
-            seg = human / "seg_benchmark_human" / mesh.stem / f"{mesh.stem}_0.seg.gz"
-            if seg.exists():
-                with gzip.open(seg, "rt") as f:
-                    labels = np.array(f.read().split(), dtype=np.int64)
-                yield f"PSB Human {mesh.stem}", mesh, labels, int(np.argsort(np.bincount(labels))[-2])
-    else:
-        planes = DATA / "airplanes"
-        for mesh in sorted(planes.glob("*.off"), key=lambda p: int(p.stem[5:])):
-            labels = np.loadtxt(planes / f"{mesh.stem}.face_labels.txt", dtype=np.int64)
-            yield f"airplane {mesh.stem} wings", mesh, labels, 1
 
 
 def neighbour_part(F: np.ndarray, labels: np.ndarray, part: int) -> int:
@@ -218,7 +199,7 @@ def main():
     setting = {"data": args.data, "start": args.start, "guidance": args.guidance, "iterations": args.iterations,
                "radius": options.get("radius", "default")}
     rows = []
-    for name, path, labels, part in list(cases(args.data))[args.skip:args.skip + args.limit]:
+    for name, path, labels, part in list(labelled_cases(args.data))[args.skip:args.skip + args.limit]:
         mesh = hl.load_mesh(path)
         results = run_case(mesh, labels, part, args.start, args.guidance, args.fit_iterations, args.iterations,
                            options)

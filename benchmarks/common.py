@@ -1,11 +1,37 @@
-"""Shared helpers of the benchmark scripts: generated meshes, timing, tables."""
+"""Shared helpers of the benchmark scripts: generated meshes, labelled meshes, timing, tables."""
 
 from __future__ import annotations
 
-import statistics
+import gzip
 import time
+from pathlib import Path
 
 import numpy as np
+
+#: The labelled meshes of ../shared/data (never committed; scripts that need them say so when absent).
+DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "labelled"
+
+
+def labelled_cases(data: str):
+    """(name, mesh path, face labels (m,) int64, id of the part to find) per labelled mesh of ``data``.
+
+    ``data`` is ``"human"`` (PSB Human, benchmark segmentation 0; the part is
+    the second largest, the largest being the torso) or ``"airplanes"``
+    (the part is the wings, label 1).
+    """
+    if data == "human":
+        human = DATA / "psb" / "Human"
+        for mesh in sorted(human.glob("*.off"), key=lambda p: int(p.stem)):
+            seg = human / "seg_benchmark_human" / mesh.stem / f"{mesh.stem}_0.seg.gz"
+            if seg.exists():
+                with gzip.open(seg, "rt") as f:
+                    labels = np.array(f.read().split(), dtype=np.int64)
+                yield f"PSB Human {mesh.stem}", mesh, labels, int(np.argsort(np.bincount(labels))[-2])
+    else:
+        planes = DATA / "airplanes"
+        for mesh in sorted(planes.glob("*.off"), key=lambda p: int(p.stem[5:])):
+            labels = np.loadtxt(planes / f"{mesh.stem}.face_labels.txt", dtype=np.int64)
+            yield f"airplane {mesh.stem} wings", mesh, labels, 1
 
 
 def bumpy_sphere(n_faces: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:

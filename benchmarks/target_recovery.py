@@ -15,7 +15,6 @@ anchor gather and exact barycentric interpolation of the same fitted field.
 from __future__ import annotations
 
 import argparse
-import gzip
 import sys
 import time
 from pathlib import Path
@@ -24,9 +23,7 @@ import numpy as np
 import torch
 
 sys.path.insert(0, str(Path(__file__).parent))
-from common import print_table  # noqa: E402
-
-DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "labelled"
+from common import DATA, labelled_cases, print_table  # noqa: E402
 
 
 def face_part_to_vertices(F, face_mask, n):
@@ -38,18 +35,9 @@ def face_part_to_vertices(F, face_mask, n):
 
 
 def cases():
-    human = DATA / "psb" / "Human"
-    for mesh in sorted(human.glob("*.off"), key=lambda p: int(p.stem)):
-        seg = human / "seg_benchmark_human" / mesh.stem / f"{mesh.stem}_0.seg.gz"
-        if seg.exists():
-            with gzip.open(seg, "rt") as f:
-                labels = np.array(f.read().split(), dtype=np.int64)
-            part = int(np.argsort(np.bincount(labels))[-2])
-            yield f"PSB Human {mesh.stem}", mesh, labels == part
-    planes = DATA / "airplanes"
-    for mesh in sorted(planes.glob("*.off")):
-        labels = np.loadtxt(planes / f"{mesh.stem}.face_labels.txt", dtype=np.int64)
-        yield f"airplane {mesh.stem} wings", mesh, labels == 1
+    for data in ("human", "airplanes"):
+        for name, mesh, labels, part in labelled_cases(data):
+            yield name, mesh, labels == part
 
 
 def fit(mesh, target, budget, iterations, resolution):
