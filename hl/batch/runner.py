@@ -93,6 +93,7 @@ class BatchOptions:
 
 
 def _sha256(path: Path) -> str:
+    """The file's SHA-256 (as hl.run_dir records it; not imported from there, which would load torch)."""
     digest = hashlib.sha256()
     with open(path, "rb") as f:
         for block in iter(lambda: f.read(1 << 20), b""):
