@@ -119,6 +119,7 @@ def save_panels(path: str | Path, panels: list[tuple[str, np.ndarray]], columns:
         ax.imshow(image)
         ax.set_title(title, fontsize=10)
     figure.tight_layout()
+    Path(path).parent.mkdir(parents=True, exist_ok=True)  # e.g. --image docs/images/x.png from an empty folder
     return save_figure(path, figure)
 
 

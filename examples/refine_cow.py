@@ -97,6 +97,7 @@ def main():
         rows.append(tile(render_views(V, F, colors, views=views, resolution=256), 3))
     picture = np.concatenate(rows, axis=0)
     for path in [out / "before_after.png"] + ([Path(args.picture)] if args.picture else []):
+        path.parent.mkdir(parents=True, exist_ok=True)
         save_png(path, picture)
         print(f"top: the wrong run, bottom: after the clicks (out red, in blue) -> {path}")
 

@@ -70,6 +70,7 @@ def comparison_picture(path: Path, V, F, seg) -> None:
                for k, name in enumerate(seg.names)]
     fig.legend(handles=handles, loc="lower center", ncol=len(handles), frameon=False, fontsize=11)
     fig.subplots_adjust(left=0, right=1, top=0.95, bottom=0.07, hspace=0.12)
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
     save_figure(path, fig)
 
 
