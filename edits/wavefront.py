@@ -52,7 +52,7 @@ def read_obj_look(path: str | os.PathLike, F: np.ndarray, n_vertices: int):
         A material library or texture that is missing or unreadable, more
         than one texture, faces of a textured material without ``vt``.
     """
-    from .look import Look
+    from .look import Look, gray
 
     path = Path(path)
     text = path.read_bytes().decode("utf-8", errors="replace").replace("\\\r\n", " ").replace("\\\n", " ")
@@ -92,13 +92,11 @@ def read_obj_look(path: str | os.PathLike, F: np.ndarray, n_vertices: int):
         return Look(vertex_colors=colors, **uv_kwargs)
     kd = {name: materials[name]["Kd"] for name in used if name in materials and "Kd" in materials[name]}
     if kd:
-        table = np.array([kd.get(name, _GRAY_KD) for name in material_names] + [_GRAY_KD], dtype=np.float64)
+        gray_kd = tuple(gray())
+        table = np.array([kd.get(name, gray_kd) for name in material_names] + [gray_kd], dtype=np.float64)
         per_face = table[material_of_face]  # material -1 (none) picks the last row
         return Look(corner_colors=np.repeat(per_face[:, None, :], 3, axis=1), **uv_kwargs)
     return Look(**uv_kwargs)
-
-
-_GRAY_KD = (180 / 255, 180 / 255, 180 / 255)
 
 
 def _vertex_colors(lines: list[str], n_vertices: int) -> np.ndarray | None:
@@ -301,6 +299,7 @@ def write_obj(path: str | os.PathLike, V: np.ndarray, F: np.ndarray, look) -> li
         OBJ first, then the MTL and PNG when there is a texture.
     """
     from hl.atomic import atomic_path, write_text_atomic
+    from hl.render import save_png
 
     path = Path(path)
     if look.corner_colors is not None and look.texture is None:
@@ -309,7 +308,7 @@ def write_obj(path: str | os.PathLike, V: np.ndarray, F: np.ndarray, look) -> li
     written = []
     if look.texture is not None:
         mtl, png = companion_paths(path)
-        _save_png(png, look.texture)
+        save_png(png, look.texture)
         write_text_atomic(mtl, f"# written by hl-edit\nnewmtl style\nKa 0 0 0\nKd 1 1 1\nKs 0 0 0\nd 1\n"
                                f"illum 1\nmap_Kd {png.name}\n")
         header += [f"mtllib {mtl.name}"]
@@ -367,12 +366,3 @@ def _rows(prefix: str, values: np.ndarray, fmt: str) -> str:
     buffer = io.StringIO()
     np.savetxt(buffer, values, fmt=f"{prefix} {fmt}")
     return buffer.getvalue().rstrip("\n")
-
-
-def _save_png(path: Path, image: np.ndarray) -> None:
-    from PIL import Image
-
-    from hl.atomic import atomic_path
-
-    with atomic_path(path) as tmp:
-        Image.fromarray(np.asarray(image, dtype=np.uint8)).save(tmp, format="PNG")
