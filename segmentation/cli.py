@@ -63,7 +63,7 @@ def build_parser() -> argparse.ArgumentParser:
                           "best neighbour, e.g. 0.005 (default 0: off)")
     cut.add_argument("--solver", choices=SOLVERS, default="auto",
                      help="alpha-expansion on the whole graph ('plain', the reference) or coarse-to-fine "
-                          "('multilevel', within 0.5%% of plain's energy, many times faster on large meshes); "
+                          "('multilevel', within 0.15%% of plain's energy on the benchmark's hard maps, many times faster on large meshes); "
                           f"default 'auto': multilevel above {PLAIN_BELOW} faces")
     cut.add_argument("--convex-weight", type=float, default=CONVEX_WEIGHT, metavar="W",
                      help=f"how strongly convex creases attract cuts relative to concave ones (default {CONVEX_WEIGHT:g})")

@@ -40,7 +40,7 @@ class NoGuidance:
     name = "none"
 
     def prepare(self, shader, F) -> None:
-        self.device = F.device
+        pass
 
     def loss(self, images, views, generator):
         return torch.zeros((), device=images.device), 0.0
@@ -91,8 +91,8 @@ class ClickConstraint:
         free = np.flatnonzero(targets.hold > 0)
         self.free_points = points[torch.as_tensor(free, device=device)]
         self.free_hold = torch.as_tensor(targets.hold[free], device=device)
-        with torch.no_grad():
-            self.free_start = logit(mlp, self.free_points)
+        with torch.no_grad():  # in chunks, as the field is queried elsewhere: (n, 256) activations on 1M vertices
+            self.free_start = torch.cat([logit(mlp, chunk) for chunk in torch.split(self.free_points, 65536)])
 
     def prepare(self, shader, F) -> None:
         self.guidance.prepare(shader, F)

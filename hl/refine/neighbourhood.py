@@ -44,7 +44,9 @@ def edge_graph(V: np.ndarray, F: np.ndarray):
     from scipy.sparse import coo_matrix
 
     edges = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
-    edges = np.unique(np.sort(edges, axis=1), axis=0)
+    edges = np.sort(edges, axis=1)
+    key = np.unique(edges[:, 0] * len(V) + edges[:, 1])  # 1-D keys: much faster than unique(axis=0)
+    edges = np.stack(np.divmod(key, len(V)), axis=1)
     length = np.linalg.norm(V[edges[:, 0]] - V[edges[:, 1]], axis=1)
     length = np.maximum(length, 1e-12)  # a zero weight would read as "no edge" in a sparse matrix
     n = len(V)

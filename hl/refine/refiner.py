@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import copy
 import dataclasses
-import json
 import logging
 import math
 from dataclasses import dataclass
@@ -105,7 +104,7 @@ def load_source(source) -> Source:
     from ..config import config_from_dict
     from ..highlighter import Highlight
     from ..mesh import validate_mesh
-    from ..run_dir import load_run
+    from ..run_dir import _read_json, load_run
 
     if isinstance(source, Highlight):
         hm = source.mesh
@@ -125,18 +124,12 @@ def load_source(source) -> Source:
     return Source(mesh, hm.p, hm.field, config, run_dir)
 
 
-def _read_json(path: Path, what: str):
-    try:
-        return json.loads(path.read_text(encoding="utf-8"))
-    except (ValueError, OSError) as exc:
-        raise InputError(f"{path}: damaged {what} ({str(exc).splitlines()[0][:200] or type(exc).__name__})") from None
-
-
 def _run_mesh(run_dir: Path, hm, record: dict):
     """The run's input mesh when it is still there with the same vertices, else its highlight.ply.
 
-    The input file keeps full float64 positions (the PLY holds float32), so a
-    refinement of a run sees exactly the geometry the run was fitted on.
+    Runs written before PLYs held float64 stored float32 positions there; the
+    input file keeps full float64 positions, so a refinement sees exactly the
+    geometry the run was fitted on, and records which file it came from.
     """
     from ..mesh import load_mesh, validate_mesh
 

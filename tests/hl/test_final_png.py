@@ -33,7 +33,7 @@ def test_final_png_carries_the_caption(tmp_path):
     sphere = trimesh.creation.icosphere(subdivisions=1)
     V = np.asarray(sphere.vertices)
     config = hl.preset("paper")
-    config.optim.iterations, config.bank_size, config.device = 1, 16, "cpu"
+    config.optim.iterations, config.views.bank_size, config.device = 1, 16, "cpu"
     hl.highlight(hl.validate_mesh(V, sphere.faces), config=config, guidance=hl.TargetGuidance((V[:, 1] > 0).astype(np.float32)),
                  run_dir=tmp_path / "run", progress=False)
     image = np.asarray(Image.open(tmp_path / "run" / "renders" / "final.png").convert("L"))

@@ -154,7 +154,7 @@ def _make_stand_ins(argv: list[str], made: list[str]) -> None:
     for k, run_dir in enumerate(_values(argv, "--run") + _values(argv, "--runs")):
         if not Path(run_dir).exists():
             config = hl.preset("paper")
-            config.optim.iterations, config.bank_size, config.device = 2, 16, "cpu"
+            config.optim.iterations, config.views.bank_size, config.device = 2, 16, "cpu"
             config.object, config.region = "object", Path(run_dir).name  # hl-segment --runs names classes by it
             target = (up if k % 2 == 0 else ~up).astype(np.float32)
             hl.highlight(mesh, config=config, guidance=hl.TargetGuidance(target), run_dir=run_dir, progress=False)

@@ -227,7 +227,7 @@ def test_colour_modes():
 
 
 def test_share_counts_vertices_and_area():
-    from hl.viewer.app import highlighted_share
+    from hl.highlighted_mesh import highlighted_share
 
     # two triangles of areas 1/2 and 2 sharing an edge
     V = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, -4, 0]], np.float64)
