@@ -231,7 +231,6 @@ def _merge(parts: list[tuple[argparse.Namespace, dict]]) -> argparse.Namespace:
     defaults = _common_defaults()  # every common option, also when no step declared some (own_regions)
     for ns, dflt in parts:
         for dest, default in dflt.items():
-            defaults.setdefault(dest, default)
             value = getattr(ns, dest)
             if value == default:
                 continue

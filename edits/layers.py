@@ -70,19 +70,16 @@ class Layer:
         Where each MESH vertex goes in this layer.
     look : Look
         On MESH's faces.
-    form : str
-        ``"input"``, ``"same vertices"``, ``"same faces"`` or ``"another meshing"``.
     """
 
     name: str
     V: np.ndarray
     look: Look
-    form: str
 
 
-def input_layer(V: np.ndarray, look: Look | None, name: str = "the input") -> Layer:
+def input_layer(V: np.ndarray, look: Look | None) -> Layer:
     """MESH itself as a layer (its own positions and look)."""
-    return Layer(name, V, look or Look(), "input")
+    return Layer("the input", V, look or Look())
 
 
 def layer_of(V: np.ndarray, F: np.ndarray, styled: "StyledMesh", max_distance: float = MAX_DISTANCE,
@@ -116,7 +113,7 @@ def layer_of(V: np.ndarray, F: np.ndarray, styled: "StyledMesh", max_distance: f
         _check_fit(styled, [("of its vertices lie", "from the input's", moved)], limit, diag, max_distance, len(V))
         log.info("%s: %s has the input's vertices and faces (same order): blended per vertex%s", what,
                  styled.name, "; its texture texel by texel" if styled.look.kind == "texture" else "")
-        return Layer(styled.name, styled.V, styled.look, "same vertices")
+        return Layer(styled.name, styled.V, styled.look)
     positions = _through_the_faces(V, F, styled, 1e-9 * diag)
     if positions is not None:
         moved = np.linalg.norm(positions - V, axis=1)
@@ -124,7 +121,7 @@ def layer_of(V: np.ndarray, F: np.ndarray, styled: "StyledMesh", max_distance: f
         log.info("%s: %s has the input's faces in the same order, its %d vertices indexed otherwise than the "
                  "input's %d (e.g. split at texture seams): blended per vertex%s", what, styled.name,
                  len(styled.V), len(V), "; its texture texel by texel" if styled.look.kind == "texture" else "")
-        return Layer(styled.name, positions, _per_face(styled.look, styled.F), "same faces")
+        return Layer(styled.name, positions, _per_face(styled.look, styled.F))
     squared, fid, bary = closest_points(styled.V, styled.F, V)
     back, _, _ = closest_points(V, F, styled.V)
     _check_fit(styled, [("of the input's vertices lie", "from its surface", np.sqrt(squared)),
@@ -137,7 +134,7 @@ def layer_of(V: np.ndarray, F: np.ndarray, styled: "StyledMesh", max_distance: f
              "of its surface%s", what, styled.name, len(styled.V), len(styled.F), len(V), len(F),
              100 * float(np.sqrt(squared).max()) / diag, styled.look.describe(),
              " (texture sampled into vertex colours)" if styled.look.kind == "texture" else "")
-    return Layer(styled.name, positions, Look(vertex_colors=colors), "another meshing")
+    return Layer(styled.name, positions, Look(vertex_colors=colors))
 
 
 def _through_the_faces(V: np.ndarray, F: np.ndarray, styled: "StyledMesh", tol: float) -> np.ndarray | None:

@@ -110,11 +110,6 @@ class StyledHighlightedMesh(HighlightedMesh):
             look = carried_look(self.V, self.F, self.look, plain.V)
         return StyledHighlightedMesh(plain.V, plain.F, plain.p, plain.field, look)
 
-    @property
-    def styled(self) -> StyledMesh:
-        """The geometry and look alone (no p)."""
-        return StyledMesh(self.V, self.F, self.look)
-
     def save(self, path: str | os.PathLike) -> list[Path]:
         """Write the mesh with its look, ``.probabilities.npy`` and ``.field/`` (when there is one)."""
         written, vertex = write_styled(path, self.V, self.F, self.look, {PLY_PROPERTY: self.p})
