@@ -137,20 +137,11 @@ def make_probabilities(V: np.ndarray, K: int, scenario: str, seed: int = 0) -> n
     return np.clip(P, 0, 1).astype(np.float32)
 
 
-def cut_start(unary, graph, weights, argmax):
-    """hl-segment's start: the argmax without its specks, when that is cheaper."""
-    from segmentation import merge_small_parts, potts_energy
-
-    init = merge_small_parts(argmax, graph.edges, graph.length, graph.area, 1e-4)
-    if potts_energy(init, unary, graph.edges, weights) >= potts_energy(argmax, unary, graph.edges, weights):
-        init = argmax
-    return init
-
-
 def solve(solver: str, unary, graph, weights, argmax):
     """(labels, seconds, cycles, moves) of one solver, timed from the argmax (choice of the start included)."""
     from segmentation import alpha_expansion
     from segmentation.multilevel import multilevel_expansion
+    from segmentation.segment import start_labels
 
     t = time.perf_counter()
     if solver == "gco":
@@ -159,7 +150,7 @@ def solve(solver: str, unary, graph, weights, argmax):
         labels = gco.cut_general_graph(graph.edges.astype(np.int32), weights, unary, 1.0 - np.eye(unary.shape[1]),
                                        init_labels=argmax.astype(np.int32))
         return np.asarray(labels, np.int64), time.perf_counter() - t, None, None
-    init = cut_start(unary, graph, weights, argmax)
+    init = start_labels(argmax, unary, graph, weights)  # hl-segment's start
     run = alpha_expansion if solver == "plain" else multilevel_expansion
     r = run(unary, graph.edges, weights, init=init)
     return r.labels, time.perf_counter() - t, r.cycles, r.moves

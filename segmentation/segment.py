@@ -184,6 +184,19 @@ def check_names(names, n_classes: int, none_label: bool = False) -> list:
     return names
 
 
+def start_labels(argmax: np.ndarray, unary: np.ndarray, graph: FaceGraph, weights: np.ndarray) -> np.ndarray:
+    """Where the graph cut starts: the per-face argmax (m,) int64, without its specks when that is cheaper.
+
+    Salt-and-pepper in the argmax makes a long, expensive boundary; starting
+    without the specks spares the first moves from swallowing and re-carving
+    whole regions. The moves are exact either way.
+    """
+    despeckled = merge_small_parts(argmax, graph.edges, graph.length, graph.area, 1e-4)
+    if potts_energy(despeckled, unary, graph.edges, weights) < potts_energy(argmax, unary, graph.edges, weights):
+        return despeckled
+    return argmax
+
+
 def segment(V, F, probabilities, names=None, smoothness: float = SMOOTHNESS, none_label: bool = False,
             min_part: float = 0.0, convex_weight: float = CONVEX_WEIGHT, clamp: float | None = None,
             graph: FaceGraph | None = None, max_cycles: int = 20, solver: str = "auto",
@@ -267,14 +280,7 @@ def segment(V, F, probabilities, names=None, smoothness: float = SMOOTHNESS, non
     argmax = np.argmax(Q, axis=1).astype(np.int64)
     clock.lap("unary")
 
-    init = argmax
-    if smoothness > 0:
-        # Salt-and-pepper in the argmax makes a long, expensive boundary; starting from the
-        # argmax without its specks (when that is cheaper) spares the first moves from
-        # swallowing and re-carving whole regions. The moves are exact either way.
-        despeckled = merge_small_parts(argmax, graph.edges, graph.length, graph.area, 1e-4)
-        if potts_energy(despeckled, unary, graph.edges, weights) < potts_energy(argmax, unary, graph.edges, weights):
-            init = despeckled
+    init = start_labels(argmax, unary, graph, weights) if smoothness > 0 else argmax
     if solver == "plain":
         result = alpha_expansion(unary, graph.edges, weights, init=init, max_cycles=max_cycles)
     else:
