@@ -255,15 +255,18 @@ def _regions(hm, args):
         log.info("compose: %s", ", ".join(f"{name} -> {s}" for name, s in zip(names, args.styles)))
         return labels
     if args.runs:
-        from hl.run_dir import load_run
-
         regions = []
         for run in args.runs:
-            region = load_run(run)
-            if len(region.p) != len(hm.V):
-                raise InputError(f"{run}: its mesh has {len(region.p)} vertices, the input {len(hm.V)}; "
+            # only p is used: the run's mesh and field are not read
+            if not Path(run).is_dir():
+                raise InputError(f"{run}: no such run directory")
+            if not (Path(run) / "probabilities.npy").is_file():
+                raise InputError(f"{run}: not a finished highlight run (no probabilities.npy)")
+            p = load_probabilities(Path(run) / "probabilities.npy")
+            if len(p) != len(hm.V):
+                raise InputError(f"{run}: its mesh has {len(p)} vertices, the input {len(hm.V)}; "
                                  "to move a region onto another meshing use `hl-edit transfer --to`")
-            regions.append(region.p)
+            regions.append(p)
     else:
         regions = [load_probabilities(path, len(hm.V)) for path in args.probability_files]
     if len(regions) != len(args.styles):
@@ -289,9 +292,9 @@ def _add_arguments(parser) -> None:
 
 
 def _apply(hm, args):
-    regions = _regions(hm, args)
-    if args.soft and args.labels:
+    if args.soft and args.labels:  # before _regions reads the label files
         raise InputError("--soft blends probabilities; labels give every face one style")
+    regions = _regions(hm, args)
     return compose(hm, args.styles, regions, base=args.base, soft=args.soft, threshold=args.threshold,
                    max_distance=args.max_distance)
 
