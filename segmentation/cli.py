@@ -155,9 +155,9 @@ def _body(argv: Sequence[str] | None) -> int:
 
     mesh = load_mesh(args.mesh)
     out_dir = Path(args.out) if args.out else Path(f"{Path(args.mesh).stem}_segmentation")
-    from .export import check_out_dir
+    from hl.atomic import check_output_dir
 
-    check_out_dir(out_dir)  # before any work, and without writing anything
+    check_output_dir(out_dir)  # before any work, and without writing anything
     if out_dir.is_dir() and any(out_dir.iterdir()) and not args.overwrite:
         reuse = f", or reuse its highlights with --runs {out_dir}/runs/*" if (out_dir / "runs").is_dir() else ""
         raise InputError(f"{out_dir}: output folder is not empty (pass --overwrite to replace its contents{reuse})")

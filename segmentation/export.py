@@ -90,20 +90,10 @@ def submesh(V: np.ndarray, F: np.ndarray, face_mask: np.ndarray) -> tuple[np.nda
     return V[used], inverse.reshape(-1, 3).astype(np.int64), used.astype(np.int64)
 
 
-def check_out_dir(out_dir: str | os.PathLike) -> Path:
-    """Raise :class:`InputError` unless ``out_dir`` can be created (with missing parents) or written into.
-
-    Writes nothing (:func:`hl.atomic.check_output_dir`).
-    """
-    from hl.atomic import check_output_dir
-
-    return check_output_dir(out_dir)
-
-
 def _prepare_out_dir(out_dir: Path) -> Path:
-    from hl.atomic import make_dirs
+    from hl.atomic import check_output_dir, make_dirs
 
-    check_out_dir(out_dir)
+    check_output_dir(out_dir)
     make_dirs(out_dir)
     try:
         (out_dir / "parts").mkdir(exist_ok=True)
@@ -146,7 +136,6 @@ def export_segmentation(seg, out_dir: str | os.PathLike, render: bool = True, up
         raise ValueError(f"labels have shape {labels.shape}, the mesh has {len(F)} faces")
     K = len(names)
     colors = class_colors(names)
-    area = seg.face_area
     share = seg.area_share()
     counts = np.bincount(labels, minlength=K)
     written: dict = {}
