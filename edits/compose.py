@@ -178,9 +178,9 @@ def _label_weights(F: np.ndarray, labels: np.ndarray, n_vertices: int, K: int):
     """Vertex, corner and texel weights for one label per face (module docstring)."""
     one_hot = np.eye(K + 1)[labels + 1]                       # (m, K+1), label -1 -> base
     corner = np.repeat(one_hot[:, None, :], 3, axis=1)
-    pairs = np.unique(np.stack([F.ravel(), np.repeat(labels, 3) + 1], axis=1), axis=0)
+    pairs = np.unique(F.ravel() * (K + 1) + np.repeat(labels, 3) + 1)  # (vertex, class + 1) as 1-D keys
     W = np.zeros((n_vertices, K + 1))
-    W[pairs[:, 0], pairs[:, 1]] = 1.0
+    W[np.divmod(pairs, K + 1)] = 1.0
     unused = W.sum(axis=1) == 0
     W[unused, 0] = 1.0
     W /= W.sum(axis=1, keepdims=True)                          # boundary vertices: mean of their labels

@@ -171,8 +171,8 @@ def boundary_distance(V: np.ndarray, F: np.ndarray, p: np.ndarray, threshold: fl
 
     n = len(V)
     inside = np.asarray(p) >= threshold
-    edges = np.unique(np.sort(np.asarray(F)[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1), axis=0)
-    a, b = edges[:, 0], edges[:, 1]
+    edges = np.sort(np.asarray(F)[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
+    a, b = np.divmod(np.unique(edges[:, 0] * n + edges[:, 1]), n)  # 1-D keys: much faster than unique(axis=0)
     length = np.linalg.norm(V[a] - V[b], axis=1)
     crossing = inside[a] != inside[b]
     if not np.any(crossing):

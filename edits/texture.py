@@ -166,9 +166,16 @@ def split_vertices(F: np.ndarray, corner_key: np.ndarray, n_vertices: int) -> tu
         Key of each output vertex (-1 for vertices that no face uses).
     F_split : (m, 3) int64
     """
-    pairs = np.stack([np.asarray(F).ravel(), np.asarray(corner_key).ravel()], axis=1)
-    unique, first, inverse = np.unique(pairs, axis=0, return_index=True, return_inverse=True)
+    vertex_of_corner = np.asarray(F, np.int64).ravel()
+    key_of_corner = np.asarray(corner_key, np.int64).ravel()
+    # (vertex, key) pairs as 1-D keys, in the same order: much faster than np.unique(axis=0)
+    low = int(key_of_corner.min()) if len(key_of_corner) else 0
+    span = int(key_of_corner.max()) - low + 1 if len(key_of_corner) else 1
+    codes, first, inverse = np.unique(vertex_of_corner * span + (key_of_corner - low),
+                                      return_index=True, return_inverse=True)
     inverse = inverse.ravel()
+    unique = np.stack(np.divmod(codes, span), axis=1)
+    unique[:, 1] += low
     # the pair met first (in corner order) for each vertex keeps the vertex's own index
     order = np.argsort(first, kind="stable")
     is_first = np.zeros(len(unique), dtype=bool)
