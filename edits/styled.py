@@ -35,14 +35,13 @@ from __future__ import annotations
 
 import logging
 import os
-import shutil
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from hl.errors import InputError
-from hl.highlighted_mesh import GRAY, PLY_PROPERTY, HighlightedMesh, highlight_colors, sidecar_paths
+from hl.highlighted_mesh import GRAY, PLY_PROPERTY, HighlightedMesh, highlight_colors, save_sidecars
 
 from .look import Look
 from .texture import split_vertices
@@ -104,16 +103,19 @@ class StyledHighlightedMesh(HighlightedMesh):
         self.look = (self.look or Look()).checked(len(self.V), len(self.F))
 
     def replace(self, V=None, F=None, p=None, field="keep") -> "StyledHighlightedMesh":
-        plain = HighlightedMesh.replace(self, V, F, p, field)
+        # validated once, gray; the look follows once V and F are known valid
+        new = StyledHighlightedMesh(self.V if V is None else V, self.F if F is None else F,
+                                    self.p if p is None else p, self.field if field == "keep" else field)
         look = self.look
-        if len(plain.V) != len(self.V) or not np.array_equal(plain.F, self.F):
-            look = carried_look(self.V, self.F, self.look, plain.V)
-        return StyledHighlightedMesh(plain.V, plain.F, plain.p, plain.field, look)
+        if len(new.V) != len(self.V) or not np.array_equal(new.F, self.F):
+            look = carried_look(self.V, self.F, self.look, new.V)
+        new.look = look.checked(len(new.V), len(new.F))
+        return new
 
     def save(self, path: str | os.PathLike) -> list[Path]:
         """Write the mesh with its look, ``.probabilities.npy`` and ``.field/`` (when there is one)."""
         written, vertex = write_styled(path, self.V, self.F, self.look, {PLY_PROPERTY: self.p})
-        return written + _save_sidecars(path, self.p[vertex], self.field)
+        return written + save_sidecars(path, self.p[vertex], self.field)
 
 
 def carried_look(V: np.ndarray, F: np.ndarray, look: Look, points: np.ndarray) -> Look:
@@ -324,21 +326,3 @@ def _write_gltf(path: Path, mesh) -> Path:
         data = trimesh.exchange.gltf.export_gltf(trimesh.Scene(mesh), embed_buffers=True)["model.gltf"]
     write_bytes_atomic(path, data)
     return path
-
-
-def _save_sidecars(path: str | os.PathLike, p: np.ndarray, field) -> list[Path]:
-    """``OUT.probabilities.npy`` and ``OUT.field/`` (a stale field is removed), as ``HighlightedMesh.save``."""
-    from hl.probabilities import save_probabilities
-
-    p_path, field_path = sidecar_paths(path)
-    save_probabilities(p_path, p)
-    if field is None:
-        if field_path.exists():
-            shutil.rmtree(field_path)
-        return [p_path]
-    tmp = field_path.with_name(field_path.name + ".tmp")
-    shutil.rmtree(tmp, ignore_errors=True)
-    field.save(tmp)
-    shutil.rmtree(field_path, ignore_errors=True)
-    os.replace(tmp, field_path)
-    return [p_path, field_path]

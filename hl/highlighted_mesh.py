@@ -119,19 +119,39 @@ def save_highlighted(hm: HighlightedMesh, path: str | os.PathLike, threshold: fl
                          f"(use one of {', '.join(MESH_EXTENSIONS)})")
     write_mesh(path, hm.V, hm.F, vertex_colors=highlight_colors(hm.p, threshold),
                vertex_attributes={PLY_PROPERTY: hm.p})
+    return [path] + save_sidecars(path, hm.p, hm.field)
+
+
+def save_sidecars(path: str | os.PathLike, p: np.ndarray, field=None) -> list[Path]:
+    """Write ``OUT.probabilities.npy`` and, when there is a field, ``OUT.field/`` beside ``path``.
+
+    The field folder is built beside its final place and renamed in; with
+    no field, a stale ``OUT.field/`` is removed (it must not ride with new
+    probabilities).
+
+    Parameters
+    ----------
+    path : the mesh file the sidecars go with
+    p : (n,) float per vertex of the file as written
+    field : HighlightField or None
+
+    Returns
+    -------
+    list of Path
+        The probabilities file, then the field folder when written.
+    """
     p_path, field_path = sidecar_paths(path)
-    save_probabilities(p_path, hm.p)
-    written = [path, p_path]
-    if hm.field is not None:
-        tmp = field_path.with_name(field_path.name + ".tmp")
-        shutil.rmtree(tmp, ignore_errors=True)
-        hm.field.save(tmp)
-        shutil.rmtree(field_path, ignore_errors=True)
-        os.replace(tmp, field_path)
-        written.append(field_path)
-    elif field_path.exists():
-        shutil.rmtree(field_path)  # a stale field must not ride with new probabilities
-    return written
+    save_probabilities(p_path, p)
+    if field is None:
+        if field_path.exists():
+            shutil.rmtree(field_path)
+        return [p_path]
+    tmp = field_path.with_name(field_path.name + ".tmp")
+    shutil.rmtree(tmp, ignore_errors=True)
+    field.save(tmp)
+    shutil.rmtree(field_path, ignore_errors=True)
+    os.replace(tmp, field_path)
+    return [p_path, field_path]
 
 
 def write_mesh(path: str | os.PathLike, V: np.ndarray, F: np.ndarray, vertex_colors=None,
