@@ -144,7 +144,7 @@ def main():
     import torch
 
     from hl.clip_model import resolve_precision
-    from hl.highlighter import resolve_device
+    from hl.runtime import resolve_device
 
     precisions = list(dict.fromkeys(resolve_precision(p, resolve_device(args.device))[0] for p in args.precisions))
     rows = []

@@ -220,7 +220,7 @@ def speed_row(args) -> dict:
     import torch
 
     from hl.clip_model import load_clip
-    from hl.highlighter import resolve_device
+    from hl.runtime import resolve_device
 
     device = resolve_device(args.device)
     clip = load_clip(args.clip, device, "fp32")

@@ -401,14 +401,14 @@ def load_region(ns: argparse.Namespace, source: str):
         return hm if ns.mesh is None else _same_vertex_count(hm, ns.mesh, f"--run {ns.run}")
     # --object/--prompt: optimise first
     import hl
-    from hl.cli_options import config_from_args
+    from hl.cli_options import config_from_args, progress_from_args
     from hl.mesh import load_mesh
 
     config = config_from_args(ns, object=ns.object, region=ns.prompt)
     mesh = load_mesh(ns.mesh)
     log.info("highlighting '%s' on the %s (%s)", ns.prompt, ns.object, ns.mesh)
     result = hl.highlight(mesh, object=ns.object, region=ns.prompt, config=config,
-                          run_dir=ns.save_run, progress=not getattr(ns, "no_progress", False))
+                          run_dir=ns.save_run, progress=progress_from_args(ns))
     if ns.save_run is not None:
         log.info("highlight run written to %s (reuse: --run %s)", ns.save_run, ns.save_run)
     return result.mesh

@@ -30,7 +30,7 @@ _EXPORTS = {
     "resume": "hl.highlighter",
     "Highlight": "hl.highlighter",
     "Highlighter": "hl.highlighter",
-    "Interrupted": "hl.highlighter",
+    "Interrupted": "hl.loop",
     "ClipGuidance": "hl.guidance",
     "TargetGuidance": "hl.guidance",
     "load_clip": "hl.clip_model",

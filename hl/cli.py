@@ -79,20 +79,20 @@ _FIXED_BY_RUN = ("mesh", "example", "object", "region", "output", "overwrite", "
 
 def _highlight(args) -> int:
     from .cli_common import EXIT_INTERRUPTED
-    from .cli_options import config_from_args
+    from .cli_options import config_from_args, progress_from_args
     from .errors import InputError
     from .highlighter import Interrupted, highlight, resume
     from .mesh import load_mesh
     from .run_dir import prepare_run_dir
 
-    progress = not args.no_progress
+    progress = progress_from_args(args)
     try:
         if args.resume:
             given = [name for name in _FIXED_BY_RUN if getattr(args, name) not in (None, False, "paper")]
             if given:
                 options = ", ".join("MESH" if n == "mesh" else "--" + n.replace("_", "-") for n in given)
                 raise InputError(f"--resume continues a run with its own mesh, prompt and settings; "
-                                 f"drop {options} (only --iterations and --no-progress apply)")
+                                 f"drop {options} (only --iterations and --progress apply)")
             result = resume(args.resume, progress=progress, iterations=args.iterations)
             run_dir = Path(args.resume)
         else:

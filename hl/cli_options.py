@@ -40,7 +40,20 @@ def add_highlight_options(parser: argparse.ArgumentParser, group_title: str = "h
                    help="views rasterised once and drawn from (default 256; 0 = fresh views every iteration)")
     g.add_argument("--checkpoint-every", type=int, default=None, metavar="N",
                    help="write a resumable checkpoint every N iterations (default 100)")
-    g.add_argument("--no-progress", action="store_true", help="no progress bars")
+    add_progress_options(g)
+
+
+def add_progress_options(parser) -> None:
+    """``--progress bar|lines|none`` and its short form ``--no-progress``."""
+    parser.add_argument("--progress", default="bar", choices=("bar", "lines", "none"),
+                        help="progress display: a bar (default), machine-readable 'hl-progress {json}' lines "
+                             "on stderr for other programs, or none")
+    parser.add_argument("--no-progress", action="store_true", help="no progress display (= --progress none)")
+
+
+def progress_from_args(args: argparse.Namespace) -> str:
+    """The progress mode that ``--progress`` / ``--no-progress`` ask for."""
+    return "none" if getattr(args, "no_progress", False) else getattr(args, "progress", "bar")
 
 
 def parse_primary_view(text: str) -> tuple[float, float]:

@@ -12,10 +12,6 @@ from __future__ import annotations
 import copy
 import logging
 import math
-import signal
-import threading
-import time
-from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -26,33 +22,18 @@ from .anchors import build_anchors
 from .camera import ring_views
 from .checkpoint import CHECKPOINT_FILE, TrainingState, load_checkpoint, save_checkpoint
 from .config import HighlightConfig
-from .errors import InputError
 from .field import FieldMLP, HighlightField
 from .guidance import ClipGuidance, Guidance
 from .highlighted_mesh import HighlightedMesh
+from .loop import Interrupted, optimise, progress_mode
 from .mesh import Mesh, load_mesh, validate_mesh
 from .normalize import Normalizer
 from .raster import Rasterizer
+from .runtime import resolve_device, use_threads
 from .shading import Shader, anchor_values_to_pixels
 from .views import ViewBank, make_view
 
 log = logging.getLogger("hl")
-
-
-class Interrupted(KeyboardInterrupt):
-    """Raised after Ctrl-C / SIGTERM once the current iteration finished and state was saved.
-
-    Attributes
-    ----------
-    result : Highlight
-        The highlight so far.
-    checkpoint : Path or None
-        Where the resumable checkpoint was written (None without a run directory).
-    """
-
-    def __init__(self, result: "Highlight", checkpoint: Path | None):
-        super().__init__(f"interrupted at iteration {result.iterations_done}")
-        self.result, self.checkpoint = result, checkpoint
 
 
 @dataclass
@@ -93,32 +74,6 @@ class Highlight:
         return self.mesh.p >= self.config.threshold
 
 
-def resolve_device(name: str) -> torch.device:
-    """'auto' -> CUDA when available, else CPU; validates explicit names."""
-    if name == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    try:
-        device = torch.device(name)
-    except RuntimeError:
-        raise InputError(f"unknown device '{name}' (use auto, cpu, cuda or cuda:N)") from None
-    if device.type == "cuda" and not torch.cuda.is_available():
-        raise InputError(f"device '{name}' requested but CUDA is not available here")
-    if device.type not in ("cpu", "cuda"):
-        raise InputError(f"unsupported device '{name}' (use auto, cpu, cuda or cuda:N)")
-    return device
-
-
-def use_threads(threads: int) -> int:
-    """Set torch's CPU thread count (0 = leave torch's default); return the count in use.
-
-    Process-wide, like ``torch.set_num_threads``. The count is part of a run's
-    config because CPU results are bit-identical only at the same thread count.
-    """
-    if threads and threads != torch.get_num_threads():
-        torch.set_num_threads(threads)
-    return torch.get_num_threads()
-
-
 def _as_mesh(mesh) -> Mesh:
     if isinstance(mesh, Mesh):
         return mesh
@@ -141,14 +96,17 @@ class Highlighter:
         :meth:`primary_view` when None.
     guidance : Guidance, optional
         Default: :class:`ClipGuidance` with ``config.clip`` and the prompt.
-    progress : bool
-        Progress bars.
+    progress : bool or {'bar', 'lines', 'none'}
+        Progress display (see :class:`hl.loop.Progress`); True = 'bar'.
     """
 
-    def __init__(self, mesh, config: HighlightConfig, guidance: Guidance | None = None, progress: bool = True):
+    #: Label of the progress display (a refinement says "refine").
+    desc = "highlight"
+
+    def __init__(self, mesh, config: HighlightConfig, guidance: Guidance | None = None, progress=True):
         self.config = copy.deepcopy(config).validate()
         self.mesh = _as_mesh(mesh)
-        self.progress = progress
+        self.progress = progress_mode(progress)
         self.device = resolve_device(self.config.device)
         self.config.threads = use_threads(self.config.threads)
         self.normalizer = Normalizer.fit(self.mesh.V, self.config.up)
@@ -209,7 +167,7 @@ class Highlighter:
         if self.bank is None:
             primary = self.primary_view()
             self.bank = ViewBank(self.rasterizer, self.anchors, primary, self.config.views, self.config.render,
-                                 self.config.optim.seed, self.device, progress=self.progress)
+                                 self.config.optim.seed, self.device, progress=self.progress == "bar")
         return self.bank
 
     def new_state(self, start: FieldMLP | None = None):
@@ -259,32 +217,13 @@ class Highlighter:
         if resume:
             state = load_checkpoint(checkpoint, mlp, optimizer, generator, n_vertices=self.mesh.n_vertices)
             log.info("resuming at iteration %d of %d", state.iteration, optim.iterations)
-        snapshot_every = optim.snapshot_every or max(1, optim.iterations // 6)
-        from tqdm.auto import tqdm
-
-        bar = tqdm(total=optim.iterations, initial=state.iteration, desc="highlight", unit="it",
-                   disable=not self.progress, dynamic_ncols=True)
         mlp.train()
-        with _stop_on_signal() as stop, _deterministic(self.device):
-            while state.iteration < optim.iterations:
-                if state.iteration % snapshot_every == 0 and not any(it == state.iteration for it, _ in state.snapshots):
-                    state.snapshots.append((state.iteration, self._vertex_values(mlp)))
-                tick = time.perf_counter()
-                loss, similarity = self.step(mlp, optimizer, generator, exact=optim.field_budget is None)
-                state.iteration += 1
-                state.history.append({"iteration": state.iteration, "loss": loss, "similarity": similarity,
-                                      "seconds": time.perf_counter() - tick})
-                bar.update(1)
-                bar.set_postfix(loss=f"{loss:.4f}", refresh=False)
-                if callback is not None:
-                    callback(state.iteration, optim.iterations)
-                if checkpoint is not None and optim.checkpoint_every and state.iteration % optim.checkpoint_every == 0:
-                    save_checkpoint(checkpoint, mlp, optimizer, generator, state)
-                if stop.is_set():
-                    break
-        bar.close()
-        if checkpoint is not None:
-            save_checkpoint(checkpoint, mlp, optimizer, generator, state)
+        exact = optim.field_budget is None
+        optimise(lambda: self.step(mlp, optimizer, generator, exact=exact), state, optim.iterations, self.device,
+                 save=None if checkpoint is None else lambda: save_checkpoint(checkpoint, mlp, optimizer,
+                                                                              generator, state),
+                 checkpoint_every=optim.checkpoint_every, snapshot=lambda: self._vertex_values(mlp),
+                 snapshot_every=optim.snapshot_every, progress=self.progress, desc=self.desc, callback=callback)
         result = self._result(mlp, state)
         if state.iteration < optim.iterations:
             raise Interrupted(result, checkpoint)
@@ -308,49 +247,8 @@ class Highlighter:
         return Highlight(hm, self.config, state.history, snapshots, state.iteration)
 
 
-@contextmanager
-def _deterministic(device: torch.device):
-    """On CPU, deterministic kernels (index backward accumulates in a fixed order): same seed, same bits."""
-    if device.type != "cpu":
-        yield
-        return
-    import torch.utils.deterministic as det
-
-    previous = (torch.are_deterministic_algorithms_enabled(), torch.is_deterministic_algorithms_warn_only_enabled(),
-                det.fill_uninitialized_memory)
-    torch.use_deterministic_algorithms(True, warn_only=True)
-    det.fill_uninitialized_memory = False  # NaN-filling every new tensor costs ~5% of an iteration; not needed
-    try:
-        yield
-    finally:
-        torch.use_deterministic_algorithms(previous[0], warn_only=previous[1])
-        det.fill_uninitialized_memory = previous[2]
-
-
-@contextmanager
-def _stop_on_signal():
-    """Turn the first SIGINT/SIGTERM into a flag checked after each iteration; a second one stops at once."""
-    stop = threading.Event()
-    if threading.current_thread() is not threading.main_thread():
-        yield stop
-        return
-
-    def handler(signum, frame):
-        if stop.is_set():
-            raise KeyboardInterrupt
-        stop.set()
-        log.warning("stopping after this iteration (press Ctrl-C again to abort now)")
-
-    previous = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
-    try:
-        yield stop
-    finally:
-        for s, h in previous.items():
-            signal.signal(s, h)
-
-
 def highlight(mesh, object: str | None = None, region: str | None = None, config: HighlightConfig | None = None,
-              guidance: Guidance | None = None, run_dir: str | Path | None = None, progress: bool = True,
+              guidance: Guidance | None = None, run_dir: str | Path | None = None, progress=True,
               overwrite: bool = False) -> Highlight:
     """Localise ``region`` on ``mesh`` of ``object``: the 3D Highlighter method.
 
@@ -365,7 +263,8 @@ def highlight(mesh, object: str | None = None, region: str | None = None, config
         Default: CLIP with ``config.clip``. :class:`~hl.guidance.TargetGuidance` for calibration.
     run_dir : path, optional
         Write the run directory (outputs, renders, checkpoints) there.
-    progress : bool
+    progress : bool or {'bar', 'lines', 'none'}
+        Progress display (see :class:`hl.loop.Progress`).
     overwrite : bool
         Allow writing into a non-empty ``run_dir``.
 
@@ -407,7 +306,7 @@ def highlight(mesh, object: str | None = None, region: str | None = None, config
     return result
 
 
-def resume(run_dir: str | Path, progress: bool = True, iterations: int | None = None) -> Highlight:
+def resume(run_dir: str | Path, progress=True, iterations: int | None = None) -> Highlight:
     """Continue an interrupted run in ``run_dir`` from its checkpoint (same mesh, config and seed)."""
     from . import run_dir as runs
 

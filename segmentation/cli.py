@@ -166,7 +166,7 @@ def _body(argv: Sequence[str] | None) -> int:
     if args.regions:
         names = args.names if args.names else list(args.regions)
         names = check_names(names, len(args.regions), args.none_label)
-        from hl.cli_options import config_from_args
+        from hl.cli_options import config_from_args, progress_from_args
 
         from .regions import highlight_classes
 
@@ -176,7 +176,7 @@ def _body(argv: Sequence[str] | None) -> int:
         created = make_dirs(out_dir)
         try:
             P, dirs = highlight_classes(mesh, args.object, args.regions, config, names=names, jobs=args.jobs,
-                                        run_root=out_dir / "runs", progress=not args.no_progress,
+                                        run_root=out_dir / "runs", progress=progress_from_args(args),
                                         overwrite=args.overwrite)
         except InputError:  # a bad option (e.g. unreachable CLIP weights) leaves no new folder behind
             remove_empty_dirs(created)

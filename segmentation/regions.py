@@ -63,8 +63,8 @@ def highlight_classes(mesh, object: str, regions, config=None, names=None, jobs:
         Worker processes (1 = one after another in this process).
     run_root : path, optional
         Write each run to ``run_root/<name>/``.
-    progress : bool
-        A progress bar per class (sequential) or one for all classes (parallel).
+    progress : bool or {'bar', 'lines', 'none'}
+        A progress display per class (sequential) or one bar for all classes (parallel).
     overwrite : bool
         Allow replacing existing run directories.
 
@@ -107,7 +107,10 @@ def highlight_classes(mesh, object: str, regions, config=None, names=None, jobs:
         log.info("highlighting %d classes in %d processes (%d threads each)", len(regions), workers, threads)
         from tqdm.auto import tqdm
 
-        bar = tqdm(total=len(regions), desc="classes", unit="class", disable=not progress, dynamic_ncols=True)
+        from hl.loop import progress_mode
+
+        bar = tqdm(total=len(regions), desc="classes", unit="class", disable=progress_mode(progress) != "bar",
+                   dynamic_ncols=True)
         # spawn: a forked torch process can deadlock on its thread pools.
         with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
             futures = {pool.submit(_run_one, mesh, object, region, config, d, False, overwrite, threads): k

@@ -55,7 +55,9 @@ def add_arguments(parser) -> None:
     parser.add_argument("--device", default=None, help="auto, cpu, cuda or cuda:N (default: the run's setting)")
     parser.add_argument("--forget-clicks", action="store_true",
                         help="drop the clicks recorded by earlier refinements of RUN")
-    parser.add_argument("--no-progress", action="store_true", help="no progress bars")
+    from ..cli_options import add_progress_options
+
+    add_progress_options(parser)
 
 
 def parse_vertex_ids(texts: list[str], option: str) -> list[int]:
@@ -99,6 +101,7 @@ def parse_points(texts: list[str], option: str):
 
 def run(args) -> int:
     from ..cli_common import EXIT_INTERRUPTED
+    from ..cli_options import progress_from_args
     from ..errors import InputError
     from ..highlighter import Interrupted
     from .refiner import refine, refined_run_dir
@@ -117,7 +120,7 @@ def run(args) -> int:
     try:
         result = refine(args.run, include, exclude, include_points=include_points, exclude_points=exclude_points,
                         iterations=args.iterations, guidance=args.guidance, run_dir=out, overwrite=args.overwrite,
-                        progress=not args.no_progress, keep_clicks=not args.forget_clicks, **options)
+                        progress=progress_from_args(args), keep_clicks=not args.forget_clicks, **options)
     except Interrupted as stopped:
         print(f"hl: interrupted after iteration {stopped.result.iterations_done}; the refinement so far is in "
               f"{out}; refine again from {args.run} or from {out}", file=sys.stderr)

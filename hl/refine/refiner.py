@@ -286,6 +286,7 @@ def refine(source, include=(), exclude=(), *, include_points=None, exclude_point
         if getattr(settings, name) is not None:
             setattr(target, name, getattr(settings, name))
     highlighter = Highlighter(src.mesh, config, inner, progress)
+    highlighter.desc = "refine"
     if not _same_frame(highlighter.normalizer, src.field.normalizer):
         raise InputError(f"{src.run_dir or 'source'}: its field was fitted in another frame than its mesh "
                          f"(different up axis or geometry); it cannot be continued")
