@@ -3,13 +3,22 @@
 For each labelled mesh in ../shared/data/labelled (PSB Human: a segment of
 annotator 0; L-PSB airplanes: the wings) a field is fitted through the
 renderer (TargetGuidance) to a WRONG region, then corrected by simulated
-clicks, one at a time, following iSeg's protocol: each click goes to the
-worst-misclassified vertex, the misclassified vertex farthest (geodesically,
-along edges) from every correctly classified one, i.e. the middle of the
-largest error region, and says what the truth is there ("in" or "out").
-After each click ``hl.refine`` continues from the previous result with all
-clicks so far and the default settings. The table gives the vertex IoU
-(p >= 0.5) to the true part after 0, 1, 3, 5 and 10 clicks.
+clicks, one at a time, each saying what the truth is at its vertex ("in" or
+"out"). After each click ``hl.refine`` continues from the previous result
+with all clicks so far and the default settings. The table gives the vertex
+IoU (p >= 0.5) to the true part after 0, 1, 3, 5 and 10 clicks, and the
+seconds per click: of optimisation (the refinement's iterations) and of the
+whole ``hl.refine`` call (preparing, optimising, the result).
+
+Where the clicks go (``--protocol``):
+
+``centre``    iSeg's protocol: the worst-misclassified vertex, the misclassified
+              vertex farthest (geodesically, along edges) from every correctly
+              classified one, i.e. the middle of the largest error region
+``boundary``  any wrong vertex, nearest the true boundary first: the misclassified
+              vertex closest (along edges) to a vertex of the other true label,
+              i.e. just outside (or inside) the true part's edge, where a person
+              often clicks and where a click that spreads blindly crosses the edge
 
 Wrong starts (``--start``):
 
@@ -24,6 +33,7 @@ the guidance keeps pulling to its belief; the clicks must win against it),
 
     python benchmarks/bench_clicks.py --data human --start grown --limit 2
     python benchmarks/bench_clicks.py --data airplanes --start neighbour --limit 2 --guidance none
+    python benchmarks/bench_clicks.py --data human --start grown --protocol boundary --limit 1
 
 Each invocation prints one table (a case takes 3-5 minutes on a 2-core
 CPU). For a matrix split over several invocations, ``--save DIR`` also
@@ -98,11 +108,26 @@ def next_click(V, F, mask: np.ndarray, truth: np.ndarray) -> tuple[int, bool] | 
     return vertex, bool(truth[vertex])
 
 
+def next_boundary_click(V, F, mask: np.ndarray, truth: np.ndarray) -> tuple[int, bool] | None:
+    """A person's click: the misclassified vertex nearest the true boundary, and its true label."""
+    wrong = mask != truth
+    if not wrong.any():
+        return None
+    to_other = np.where(truth, geodesic_from(V, F, ~truth), geodesic_from(V, F, truth))
+    to_other[~wrong] = np.inf
+    vertex = int(np.argmin(to_other))
+    return vertex, bool(truth[vertex])
+
+
+PROTOCOLS = {"centre": next_click, "boundary": next_boundary_click}
+
+
 def iou(mask, truth) -> float:
     return float((mask & truth).sum() / max((mask | truth).sum(), 1))
 
 
-def run_case(mesh, labels, part, start, guidance_choice, fit_iterations, refine_iterations, options):
+def run_case(mesh, labels, part, start, guidance_choice, fit_iterations, refine_iterations, options,
+             protocol="centre"):
     import hl
     from hl.guidance import TargetGuidance
 
@@ -115,9 +140,9 @@ def run_case(mesh, labels, part, start, guidance_choice, fit_iterations, refine_
     config.views.primary_view = (0.0, 0.0)
     config.render.resolution = 128
     result = hl.highlight(mesh, config=config, guidance=TargetGuidance(wrong), progress=False)
-    scores, seconds = {0: iou(result.mask, truth)}, []
+    scores, seconds, optimising = {0: iou(result.mask, truth)}, [], []
     for k in range(1, max(REPORT_AT) + 1):
-        click = next_click(mesh.V, mesh.F, result.mask, truth)
+        click = PROTOCOLS[protocol](mesh.V, mesh.F, result.mask, truth)
         if click is None:  # perfect already: later clicks change nothing
             scores[k] = scores[k - 1]
             continue
@@ -125,19 +150,21 @@ def run_case(mesh, labels, part, start, guidance_choice, fit_iterations, refine_
         guidance = TargetGuidance(wrong) if guidance_choice == "run" else "none"
         begin = time.perf_counter()
         result = hl.refine(result, include=[vertex] if inside else [], exclude=[] if inside else [vertex],
-                           iterations=refine_iterations, guidance=guidance, progress=False, **options)
+                           guidance=guidance, progress=False, **refine_iterations, **options)
         seconds.append(time.perf_counter() - begin)
+        optimising.append(sum(h["seconds"] for h in result.history))
         scores[k] = iou(result.mask, truth)
     clicks = result.field.meta["clicks"]
     obeyed = (result.probabilities[clicks["include"]] >= 0.5).sum() + (result.probabilities[clicks["exclude"]] < 0.5).sum()
-    return truth, wrong, scores, seconds, int(obeyed), len(clicks["include"]) + len(clicks["exclude"])
+    return truth, wrong, scores, seconds, optimising, int(obeyed), len(clicks["include"]) + len(clicks["exclude"])
 
 
-def case_row(name, mesh, truth, wrong, scores, seconds, obeyed, total) -> dict:
+def case_row(name, mesh, truth, wrong, scores, seconds, optimising, obeyed, total) -> dict:
     row = {"mesh": name, "vertices": mesh.n_vertices, "part share": float(truth.mean()),
            "wrong region IoU": iou(wrong > 0.5, truth)}
     row.update({click_label(k): scores[k] for k in (0,) + REPORT_AT})
     row["clicks obeyed"] = f"{obeyed}/{total}"
+    row["s optimising per click"] = float(np.median(optimising)) if optimising else 0.0
     row["s per click"] = float(np.median(seconds)) if seconds else 0.0
     return row
 
@@ -156,21 +183,24 @@ def median_row(rows: list[dict], label: str) -> dict:
 
 
 def summary(folder: Path) -> None:
-    """One row of medians per (data set, start, guidance, settings) over the cases saved in ``folder``."""
+    """One row of medians per (data set, start, protocol, guidance, settings) over the cases saved in ``folder``."""
     groups: dict[tuple, list[dict]] = {}
     for path in sorted(folder.glob("*.json")):
         saved = json.loads(path.read_text())
-        groups.setdefault(tuple(saved["setting"].values()), []).append(saved["row"])
+        setting = {"protocol": "centre", **saved["setting"]}  # saved before protocols existed: iSeg's
+        groups.setdefault(tuple((k, str(v)) for k, v in setting.items()), []).append(saved["row"])
     if not groups:
         raise SystemExit(f"no saved cases in {folder}")
     table = []
     for setting, rows in sorted(groups.items()):
-        data, start, guidance, iterations, radius = setting
-        row = {"data": data, "start": start, "guidance": guidance, "iterations per click": iterations,
-               "radius": radius, "cases": len(rows)}
+        row = dict(setting)
+        row["cases"] = len(rows)
         median = median_row(rows, "median")
         row.update({k: median[k] for k in ["vertices", "wrong region IoU"] + [click_label(k) for k in (0,) + REPORT_AT]})
-        row.update({"clicks obeyed": median["clicks obeyed"], "s per click": median["s per click"]})
+        row["clicks obeyed"] = median["clicks obeyed"]
+        for key in ("s optimising per click", "s per click"):
+            if key in median:
+                row[key] = median[key]
         table.append(row)
     print_table(table, f"Median vertex IoU to the true part after k clicks, over the cases in {folder}")
 
@@ -179,6 +209,8 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--data", choices=("human", "airplanes"), default="human")
     parser.add_argument("--start", choices=STARTS, default="neighbour")
+    parser.add_argument("--protocol", choices=sorted(PROTOCOLS), default="centre",
+                        help="where each click goes (default centre: iSeg's)")
     parser.add_argument("--guidance", choices=("run", "none"), default="run")
     parser.add_argument("--limit", type=int, default=2, help="meshes (default 2)")
     parser.add_argument("--skip", type=int, default=0, help="skip this many meshes first")
@@ -196,13 +228,13 @@ def main():
 
     logging.getLogger("hl").setLevel(logging.ERROR)
     options = {"radius": args.radius} if args.radius is not None else {}
-    setting = {"data": args.data, "start": args.start, "guidance": args.guidance, "iterations": args.iterations,
-               "radius": options.get("radius", "default")}
+    setting = {"data": args.data, "start": args.start, "protocol": args.protocol, "guidance": args.guidance,
+               "iterations": args.iterations, "radius": options.get("radius", "default")}
     rows = []
     for name, path, labels, part in list(labelled_cases(args.data))[args.skip:args.skip + args.limit]:
         mesh = hl.load_mesh(path)
-        results = run_case(mesh, labels, part, args.start, args.guidance, args.fit_iterations, args.iterations,
-                           options)
+        results = run_case(mesh, labels, part, args.start, args.guidance, args.fit_iterations,
+                           {"iterations": args.iterations}, options, args.protocol)
         rows.append(case_row(name, mesh, *results))
         scores = results[2]
         print(f"{name}: " + ", ".join(f"{k} {v:.3f}" for k, v in scores.items()), file=sys.stderr, flush=True)
@@ -213,7 +245,7 @@ def main():
             stem = "-".join(str(v) for v in setting.values()) + f"-{path.stem}"
             write_text_atomic(args.save / f"{stem}.json", json.dumps({"setting": setting, "row": rows[-1]}))
     print_table(rows + [median_row(rows, "median")],
-                f"Vertex IoU to the true part after k clicks ({args.data}, start: {args.start}, "
+                f"Vertex IoU to the true part after k clicks ({args.data}, start: {args.start}, protocol: {args.protocol}, "
                 f"guidance: {args.guidance}, {args.iterations} iterations per click, "
                 f"radius {setting['radius']})")
 
