@@ -80,7 +80,7 @@ def geodesic_from(V, F, sources: np.ndarray) -> np.ndarray:
     """(n,) distance along edges to the nearest of ``sources`` (bool (n,) mask)."""
     from scipy.sparse.csgraph import dijkstra
 
-    from hl.refine.neighbourhood import edge_graph
+    from hl.refine.surface import edge_graph
 
     if not sources.any():
         return np.full(len(V), np.inf)
@@ -126,8 +126,7 @@ def iou(mask, truth) -> float:
     return float((mask & truth).sum() / max((mask | truth).sum(), 1))
 
 
-def run_case(mesh, labels, part, start, guidance_choice, fit_iterations, refine_iterations, options,
-             protocol="centre"):
+def run_case(mesh, labels, part, start, guidance_choice, fit_iterations, options, protocol="centre", threads=0):
     import hl
     from hl.guidance import TargetGuidance
 
@@ -139,6 +138,7 @@ def run_case(mesh, labels, part, start, guidance_choice, fit_iterations, refine_
     config.views.bank_size = 64
     config.views.primary_view = (0.0, 0.0)
     config.render.resolution = 128
+    config.threads = threads  # the refinements inherit it
     result = hl.highlight(mesh, config=config, guidance=TargetGuidance(wrong), progress=False)
     scores, seconds, optimising = {0: iou(result.mask, truth)}, [], []
     for k in range(1, max(REPORT_AT) + 1):
@@ -150,7 +150,7 @@ def run_case(mesh, labels, part, start, guidance_choice, fit_iterations, refine_
         guidance = TargetGuidance(wrong) if guidance_choice == "run" else "none"
         begin = time.perf_counter()
         result = hl.refine(result, include=[vertex] if inside else [], exclude=[] if inside else [vertex],
-                           guidance=guidance, progress=False, **refine_iterations, **options)
+                           guidance=guidance, progress=False, **options)
         seconds.append(time.perf_counter() - begin)
         optimising.append(sum(h["seconds"] for h in result.history))
         scores[k] = iou(result.mask, truth)
@@ -185,10 +185,14 @@ def median_row(rows: list[dict], label: str) -> dict:
 def summary(folder: Path) -> None:
     """One row of medians per (data set, start, protocol, guidance, settings) over the cases saved in ``folder``."""
     groups: dict[tuple, list[dict]] = {}
+    curves: dict[tuple, list[list]] = {}
     for path in sorted(folder.glob("*.json")):
         saved = json.loads(path.read_text())
         setting = {"protocol": "centre", **saved["setting"]}  # saved before protocols existed: iSeg's
-        groups.setdefault(tuple((k, str(v)) for k, v in setting.items()), []).append(saved["row"])
+        key = tuple((k, str(v)) for k, v in setting.items())
+        groups.setdefault(key, []).append(saved["row"])
+        if "curve" in saved:
+            curves.setdefault(key, []).append(saved["curve"])
     if not groups:
         raise SystemExit(f"no saved cases in {folder}")
     table = []
@@ -201,6 +205,11 @@ def summary(folder: Path) -> None:
         for key in ("s optimising per click", "s per click"):
             if key in median:
                 row[key] = median[key]
+        row["mean gain after 5"] = float(np.mean([r[click_label(5)] - r[click_label(0)] for r in rows]))
+        if len(curves.get(setting, [])) == len(rows):  # the mean IoU after each click: did it rise every time?
+            mean = np.mean(curves[setting], axis=0)
+            row["mean rose every click"] = "yes" if np.all(np.diff(mean) > 0) else \
+                "no (click " + ", ".join(str(k + 1) for k in np.flatnonzero(np.diff(mean) <= 0)) + ")"
         table.append(row)
     print_table(table, f"Median vertex IoU to the true part after k clicks, over the cases in {folder}")
 
@@ -215,8 +224,13 @@ def main():
     parser.add_argument("--limit", type=int, default=2, help="meshes (default 2)")
     parser.add_argument("--skip", type=int, default=0, help="skip this many meshes first")
     parser.add_argument("--fit-iterations", type=int, default=300)
-    parser.add_argument("--iterations", type=int, default=200, help="refinement iterations per click (default 200)")
-    parser.add_argument("--radius", type=float, default=None, help="click disk radius (default: hl.refine's)")
+    parser.add_argument("--iterations", type=int, default=None,
+                        help="guided refinement iterations per click (default: hl.refine's)")
+    parser.add_argument("--click-iterations", type=int, default=None,
+                        help="click-only refinement iterations per click (default: hl.refine's)")
+    parser.add_argument("--reach", type=float, default=None, help="farthest a click spreads (default: hl.refine's)")
+    parser.add_argument("--threads", type=int, default=0,
+                        help="torch CPU threads (default 0: torch's choice); on a crowded machine 1 wastes less")
     parser.add_argument("--save", type=Path, metavar="DIR", help="also write each case's row to DIR as JSON")
     parser.add_argument("--summary", type=Path, metavar="DIR", help="print the medians of the cases saved in DIR")
     args = parser.parse_args()
@@ -227,14 +241,15 @@ def main():
     import hl
 
     logging.getLogger("hl").setLevel(logging.ERROR)
-    options = {"radius": args.radius} if args.radius is not None else {}
+    options = {name: getattr(args, name) for name in ("iterations", "click_iterations", "reach")
+               if getattr(args, name) is not None}
     setting = {"data": args.data, "start": args.start, "protocol": args.protocol, "guidance": args.guidance,
-               "iterations": args.iterations, "radius": options.get("radius", "default")}
+               **{name: options.get(name, "default") for name in ("iterations", "click_iterations", "reach")}}
     rows = []
     for name, path, labels, part in list(labelled_cases(args.data))[args.skip:args.skip + args.limit]:
         mesh = hl.load_mesh(path)
-        results = run_case(mesh, labels, part, args.start, args.guidance, args.fit_iterations,
-                           {"iterations": args.iterations}, options, args.protocol)
+        results = run_case(mesh, labels, part, args.start, args.guidance, args.fit_iterations, options,
+                           args.protocol, args.threads)
         rows.append(case_row(name, mesh, *results))
         scores = results[2]
         print(f"{name}: " + ", ".join(f"{k} {v:.3f}" for k, v in scores.items()), file=sys.stderr, flush=True)
@@ -243,11 +258,13 @@ def main():
 
             args.save.mkdir(parents=True, exist_ok=True)
             stem = "-".join(str(v) for v in setting.values()) + f"-{path.stem}"
-            write_text_atomic(args.save / f"{stem}.json", json.dumps({"setting": setting, "row": rows[-1]}))
+            curve = [scores[k] for k in range(max(REPORT_AT) + 1)]
+            write_text_atomic(args.save / f"{stem}.json", json.dumps({"setting": setting, "row": rows[-1],
+                                                                       "curve": curve}))
     print_table(rows + [median_row(rows, "median")],
                 f"Vertex IoU to the true part after k clicks ({args.data}, start: {args.start}, protocol: {args.protocol}, "
-                f"guidance: {args.guidance}, {args.iterations} iterations per click, "
-                f"radius {setting['radius']})")
+                f"guidance: {args.guidance}, per click: {setting['click_iterations']} click-only and "
+                f"{setting['iterations']} guided iterations, reach {setting['reach']})")
 
 
 if __name__ == "__main__":

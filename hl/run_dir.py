@@ -166,6 +166,19 @@ def write_run(run_dir: str | os.PathLike, result, highlighter, complete: bool = 
     write_text_atomic(run_dir / "run.json", json.dumps(record, indent=2))
 
 
+def write_config(run_dir: str | os.PathLike, config: HighlightConfig) -> None:
+    """(Re)write ``config.json`` of ``run_dir``, e.g. when a refinement ran more iterations than planned."""
+    write_text_atomic(Path(run_dir) / "config.json", json.dumps(config_to_dict(config), indent=2))
+
+
+def update_run_record(run_dir: str | os.PathLike, **fields) -> None:
+    """Add ``fields`` (JSON-ready) to ``run.json`` of ``run_dir`` (e.g. a refinement's ``seconds``)."""
+    path = Path(run_dir) / "run.json"
+    record = json.loads(path.read_text())
+    record.update(fields)
+    write_text_atomic(path, json.dumps(record, indent=2))
+
+
 def _write_log(path: Path, history: list) -> None:
     buffer = io.StringIO()
     writer = csv.DictWriter(buffer, fieldnames=["iteration", "loss", "similarity", "seconds"])

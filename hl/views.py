@@ -3,7 +3,10 @@
 Geometry never changes, so ``bank_size`` views sampled around the primary
 view are rasterised once, each into the pixel -> anchor gather it needs.
 Each iteration draws ``n_views`` of them; a bank size of 0 rasterises
-fresh views every iteration instead (slower, same distribution).
+fresh views every iteration instead (slower, same distribution). A *lazy*
+bank has the same views but rasterises each one when it is first drawn: a
+short optimisation (a refinement by clicks, a few dozen draws) pays only for
+the views it uses, and draws exactly what the full bank would have given.
 """
 
 from __future__ import annotations
@@ -83,27 +86,49 @@ class ViewBank:
     device : torch.device
     progress : bool
         Show a progress bar while rasterising.
+    lazy : bool
+        Rasterise each view when it is first drawn instead of all of them now (same views, same draws).
     """
 
     def __init__(self, rasterizer: Rasterizer, anchors: Anchors, primary, views: ViewConfig,
-                 render: RenderConfig, seed: int, device: torch.device, progress: bool = False):
+                 render: RenderConfig, seed: int, device: torch.device, progress: bool = False,
+                 lazy: bool = False):
         self.rasterizer, self.anchors, self.primary = rasterizer, anchors, tuple(primary)
         self.config, self.render, self.device = views, render, device
-        self.views: list[View] = []
+        self.angles = np.zeros((0, 2))
+        self._views: list[View | None] = []
         if views.bank_size:
-            angles = sample_views(views.bank_size, self.primary, views.azim_std, views.elev_std,
-                                  np.random.default_rng(seed))
-            from tqdm.auto import tqdm
+            self.angles = sample_views(views.bank_size, self.primary, views.azim_std, views.elev_std,
+                                       np.random.default_rng(seed))
+            self._views = [None] * len(self.angles)
+            if not lazy:
+                from tqdm.auto import tqdm
 
-            for a in tqdm(angles, desc="rasterising views", disable=not progress, leave=False):
-                self.views.append(make_view(rasterizer, anchors, a, render, device))
+                for i in tqdm(range(len(self.angles)), desc="rasterising views", disable=not progress, leave=False):
+                    self.view(i)
+
+    @property
+    def views(self) -> list[View]:
+        """Every view of the bank (a lazy bank rasterises the ones not drawn yet now)."""
+        return [self.view(i) for i in range(len(self._views))]
+
+    @property
+    def rasterised(self) -> int:
+        """How many of the bank's views are rasterised so far."""
+        return sum(v is not None for v in self._views)
+
+    def view(self, i: int) -> View:
+        """The bank's view ``i``, rasterised on first use."""
+        if self._views[i] is None:
+            self._views[i] = make_view(self.rasterizer, self.anchors, self.angles[i], self.render, self.device)
+        return self._views[i]
 
     def draw(self, generator: torch.Generator) -> list[View]:
         """``n_views`` views for one iteration (bank entries, or fresh ones when the bank is empty)."""
         n = self.config.n_views
-        if self.views:
-            picks = torch.randint(len(self.views), (n,), generator=generator).tolist()
-            return [self.views[i] for i in picks]
+        if self._views:
+            picks = torch.randint(len(self._views), (n,), generator=generator).tolist()
+            return [self.view(i) for i in picks]
         azim = torch.randn(n, generator=generator, dtype=torch.float64) * self.config.azim_std + self.primary[0]
         elev = torch.randn(n, generator=generator, dtype=torch.float64) * self.config.elev_std + self.primary[1]
         return [make_view(self.rasterizer, self.anchors, (a, e), self.render, self.device)

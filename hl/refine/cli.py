@@ -8,22 +8,31 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+#: RefineConfig's defaults, for the help text (written here: the parser must not import numpy).
+DEFAULTS = {"iterations": 0, "click_iterations": 40, "reach": 0.25, "click_lr": 2e-3, "lr": 1e-4}
+
 DESCRIPTION = """\
-Continue a run's optimisation from its field, with the run's guidance plus a click term that pulls
-the clicked vertices (and a small geodesic disk around each) in or out of the region. Writes a NEW
-run directory (default RUN-refined-1, -2, ...); RUN itself is never modified.
+Correct a run's region by clicks. Each click pulls its vertex in or out of the region, and with it
+what the surface evidence gives the click: a click that lands on the wrong side of the current
+region spreads through the wrong-side stretch it landed in, never across the region's boundary, no
+deeper than the click itself lies from that boundary, not across creases, not past halfway to an
+opposite click, and at most --reach far. Everything else is held where it was. The field is
+optimised on the clicks alone (--click-iterations, tens of milliseconds each: no rendering, no
+CLIP), then, with --iterations N, N more iterations with the run's guidance too (a CLIP forward and
+backward pass each). Writes a NEW run directory (default RUN-refined-1, -2, ...); RUN itself is
+never modified.
 
 examples:
   hl refine runs/cow-hat --include 812,813 --exclude 40 -o runs/cow-hat-2
-  hl refine runs/cow-hat --include-points "0.13,0.46,0.73;0.29,-0.1,-0.22" --iterations 300
+  hl refine runs/cow-hat --include-points "0.13,0.46,0.73;0.29,-0.1,-0.22"
+  hl refine runs/cow-hat --exclude 40 --iterations 10      # and 10 iterations with the run's CLIP
 
 Clicks are vertex ids in the mesh file's vertex order, or points in the mesh's coordinates, snapped to
 the nearest vertex. Clicks recorded by an earlier refinement of RUN are kept (--forget-clicks drops them),
 so `hl refine RUN` alone continues a refinement (e.g. one that was interrupted) with its clicks.
-A run fitted with CLIP is refined with CLIP again (its model, prompt and precision, from config.json).
-A run fitted with another guidance (TargetGuidance, whose target is not saved) is refined with the
-clicks alone, with a warning: the same as --guidance none. Away from the clicks a hold term keeps the
-field where it was."""
+Guided iterations of a run fitted with CLIP use CLIP again (its model, prompt and precision, from
+config.json); CLIP is loaded only for them. A run fitted with another guidance (TargetGuidance, whose
+target is not saved) is refined with the clicks alone, with a warning: the same as --guidance none."""
 
 
 def add_arguments(parser) -> None:
@@ -38,19 +47,27 @@ def add_arguments(parser) -> None:
                         help="points in mesh coordinates to take out of the region (nearest vertex)")
     parser.add_argument("-o", "--output", metavar="NEW_RUN", help="new run directory (default RUN-refined-N)")
     parser.add_argument("--overwrite", action="store_true", help="replace a non-empty NEW_RUN")
-    parser.add_argument("--iterations", type=int, default=200, metavar="N", help="optimisation steps (default 200)")
+    parser.add_argument("--iterations", type=int, default=None, metavar="N",
+                        help=f"guided iterations: the run's guidance plus the clicks (default {DEFAULTS['iterations']}; "
+                             f"0 = the clicks alone)")
+    parser.add_argument("--click-iterations", type=int, default=None, metavar="N",
+                        help=f"click-only iterations first, without rendering or guidance "
+                             f"(default {DEFAULTS['click_iterations']})")
     parser.add_argument("--guidance", default="run", choices=("run", "none"),
                         help="run: the run's own, e.g. CLIP (default); none: the clicks and the hold term "
                              "alone (fast, no CLIP)")
-    parser.add_argument("--radius", type=float, default=None, metavar="R",
-                        help="geodesic radius of each click's disk, share of the bounding-box diagonal "
-                             "(default 0.06; 0 = the clicked vertices only)")
+    parser.add_argument("--reach", type=float, default=None, metavar="R",
+                        help=f"the farthest a click spreads along the surface, share of the bounding-box diagonal "
+                             f"(default {DEFAULTS['reach']:g}; 0 = the clicked vertices only)")
     parser.add_argument("--strength", type=float, default=None, metavar="S",
                         help="weight of the click term against the guidance (default 1)")
     parser.add_argument("--hold", type=float, default=None, metavar="H",
                         help="weight of the term that keeps the field where it was away from the clicks "
                              "(default 1; 0 = none)")
-    parser.add_argument("--lr", type=float, default=None, help="Adam learning rate (default 1e-4)")
+    parser.add_argument("--click-lr", type=float, default=None,
+                        help=f"Adam learning rate of the click-only iterations (default {DEFAULTS['click_lr']:g})")
+    parser.add_argument("--lr", type=float, default=None,
+                        help=f"Adam learning rate of the guided iterations (default {DEFAULTS['lr']:g})")
     parser.add_argument("--seed", type=int, default=None, help="view sampling seed (default: the run's)")
     parser.add_argument("--device", default=None, help="auto, cpu, cuda or cuda:N (default: the run's setting)")
     parser.add_argument("--forget-clicks", action="store_true",
@@ -115,11 +132,12 @@ def run(args) -> int:
             else "no such run directory"
         raise InputError(f"{args.run}: {what}")
     out = Path(args.output) if args.output else refined_run_dir(args.run)
-    options = {name: getattr(args, name) for name in ("radius", "strength", "hold", "lr", "seed", "device")
+    options = {name: getattr(args, name) for name in ("iterations", "click_iterations", "reach", "strength", "hold",
+                                                      "click_lr", "lr", "seed", "device")
                if getattr(args, name) is not None}
     try:
         result = refine(args.run, include, exclude, include_points=include_points, exclude_points=exclude_points,
-                        iterations=args.iterations, guidance=args.guidance, run_dir=out, overwrite=args.overwrite,
+                        guidance=args.guidance, run_dir=out, overwrite=args.overwrite,
                         progress=progress_from_args(args), keep_clicks=not args.forget_clicks, **options)
     except Interrupted as stopped:
         print(f"hl: interrupted after iteration {stopped.result.iterations_done}; the refinement so far is in "

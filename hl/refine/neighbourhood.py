@@ -1,19 +1,51 @@
-"""Where a click acts: the clicked vertex and a small geodesic disk around it.
+"""Where a click acts: its own vertex, and the part of the wrong region the surface evidence gives it.
 
-Distances are geodesic along the mesh's edges (Dijkstra on the edge graph,
-edge length as weight), so a click on one leg never reaches the other leg
-however close the two are in space. Each vertex within ``radius`` of a
-click takes the label of its nearest click (so disks of an "in" and an
-"out" click split the ground between them), with a weight that falls
-linearly from 1 at the click to 0 at the rim: the field must obey the
-click itself and is only nudged near the edge of the disk.
+A click says "this vertex is in" (or "out"). If the current prediction
+already agrees, the click only pins its vertex. If it disagrees, the click
+landed in a *wrong-side region*: the connected stretch of surface that the
+prediction puts on the other side. The click spreads through that region
+only, never across the prediction's boundary (the other side already
+agrees with it), and only as far as three pieces of evidence allow:
+
+- **depth**: the geodesic distance from the current boundary. A vertex no
+  deeper in the region than the click is on the click's side of it; deeper
+  ones may be the part the region rightly holds (a click just outside a
+  true edge sits at the full depth of the spill, and what lies deeper is the
+  true part). The weight is 1 up to the click's depth and falls to 0 at
+  ``DEPTH_SLACK`` times it; a click next to the boundary counts as
+  ``MIN_DEPTH`` deep, so it still moves the boundary past itself.
+- **distance along the surface** from the click, in crease-grown costs
+  (:mod:`hl.refine.surface`: concave folds cost many times their length),
+  so the spread stops at creases and never jumps a gap between two surfaces
+  that are close in space. The weight is 1 up to half the click's reach and
+  falls linearly to 0 at it; the reach is ``SPREAD`` times the click's depth,
+  at most ``reach`` (a share of the bounding-box diagonal): a click deep
+  inside a wholly wrong region clears all of it, a click near its edge a
+  band along the edge.
+- **other clicks**: a vertex closer (in the same costs) to an opposite click
+  than to this one is left to that one, with the weight falling to 0 halfway.
+
+The field is then pulled towards the click's label on these vertices, with
+their weights, and held where it was everywhere else (``hold``): what the
+click does not reach, it does not change.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
+
+from .surface import SurfaceGraph
+
+#: A click next to the boundary counts as this deep (share of the bounding-box diagonal).
+MIN_DEPTH = 0.03
+#: A click reaches along the surface this many times its depth (at most ``reach``).
+SPREAD = 3.0
+#: The weight falls from 1 at the click's depth to 0 at this many times it.
+DEPTH_SLACK = 1.5
+#: Along the surface the weight is 1 up to 1 - 1/FLAT of the click's reach, then falls linearly to 0.
+FLAT = 2.0
 
 
 @dataclass
@@ -23,50 +55,53 @@ class ClickTargets:
     Attributes
     ----------
     vertices : (k,) int64
-        Constrained vertices (the clicks and their neighbourhoods).
+        Constrained vertices: the clicks and what they spread to.
     targets : (k,) float32
         1 for "in", 0 for "out".
     weights : (k,) float32 in (0, 1]
-        1 at a clicked vertex, falling linearly to 0 at ``radius``.
+        1 at a clicked vertex, falling to 0 where the evidence ends.
     hold : (n,) float32 in [0, 1]
         Per vertex of the mesh, how strongly the field is held where it was:
-        0 inside the disks, rising linearly to 1 at twice the radius, 1 beyond.
+        ``1 - weight`` on constrained vertices (0 at the clicks), 1 elsewhere.
+    clicked : (k,) bool
+        Which of ``vertices`` are the clicks themselves.
+    spreads : list of dict
+        Per click: ``vertex``, ``label`` ("in"/"out"), ``wrong`` (whether the prediction disagreed),
+        ``depth`` and ``reach`` (shares of the diagonal), ``vertices`` (how many it spread to).
     """
 
     vertices: np.ndarray
     targets: np.ndarray
     weights: np.ndarray
     hold: np.ndarray
+    clicked: np.ndarray = None
+    spreads: list = field(default_factory=list)
 
 
-def edge_graph(V: np.ndarray, F: np.ndarray):
-    """(n, n) scipy CSR matrix of edge lengths (each undirected edge once per direction)."""
-    from scipy.sparse import coo_matrix
+def _distances(graph, sources: np.ndarray, limit: float) -> np.ndarray:
+    """(n,) shortest distance in ``graph`` to the nearest source (bool (n,)), inf beyond ``limit``."""
+    from scipy.sparse.csgraph import dijkstra
 
-    edges = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
-    edges = np.sort(edges, axis=1)
-    key = np.unique(edges[:, 0] * len(V) + edges[:, 1])  # 1-D keys: much faster than unique(axis=0)
-    edges = np.stack(np.divmod(key, len(V)), axis=1)
-    length = np.linalg.norm(V[edges[:, 0]] - V[edges[:, 1]], axis=1)
-    length = np.maximum(length, 1e-12)  # a zero weight would read as "no edge" in a sparse matrix
-    n = len(V)
-    rows, cols = np.concatenate([edges[:, 0], edges[:, 1]]), np.concatenate([edges[:, 1], edges[:, 0]])
-    return coo_matrix((np.concatenate([length, length]), (rows, cols)), shape=(n, n)).tocsr()
+    if not sources.any():
+        return np.full(graph.shape[0], np.inf)
+    return dijkstra(graph, directed=False, indices=np.flatnonzero(sources), min_only=True, limit=limit)
 
 
-def click_targets(V: np.ndarray, F: np.ndarray, include: np.ndarray, exclude: np.ndarray,
-                  radius: float) -> ClickTargets:
-    """Constrained vertices, their labels and weights for some clicks.
+def click_targets(surface: SurfaceGraph, include: np.ndarray, exclude: np.ndarray, mask: np.ndarray,
+                  reach: float) -> ClickTargets:
+    """Constrained vertices, their labels and weights for some clicks on a prediction.
 
     Parameters
     ----------
-    V : (n, 3) float64
-    F : (m, 3) int64
+    surface : SurfaceGraph
+        Of the mesh (:func:`hl.refine.surface.surface_graph`).
     include, exclude : (k,) int64
         Clicked vertex ids, disjoint.
-    radius : float
-        Geodesic radius of each click's disk as a share of the bounding-box
-        diagonal; 0 constrains the clicked vertices only.
+    mask : (n,) bool
+        The current prediction (p >= threshold) the clicks correct.
+    reach : float
+        The farthest a click spreads, as a share of the bounding-box diagonal; 0 constrains the
+        clicked vertices only.
 
     Returns
     -------
@@ -74,19 +109,54 @@ def click_targets(V: np.ndarray, F: np.ndarray, include: np.ndarray, exclude: np
     """
     from scipy.sparse.csgraph import dijkstra
 
+    n = surface.n
+    mask = np.asarray(mask, bool)
     clicks = np.concatenate([include, exclude]).astype(np.int64)
-    label = np.concatenate([np.ones(len(include)), np.zeros(len(exclude))]).astype(np.float32)
-    hold = np.ones(len(V), np.float32)
-    limit = radius * float(np.linalg.norm(V.max(axis=0) - V.min(axis=0)))
-    if len(clicks) == 0 or limit <= 0:
-        hold[clicks] = 0
-        return ClickTargets(clicks, label, np.ones(len(clicks), np.float32), hold)
-    distance, _, source = dijkstra(edge_graph(V, F), directed=False, indices=clicks, limit=2 * limit,
-                                   min_only=True, return_predecessors=True)
-    vertices = np.flatnonzero(distance < limit)
-    label_of = dict(zip(clicks.tolist(), label.tolist()))
-    targets = np.array([label_of[s] for s in source[vertices]], np.float32)
-    weights = (1.0 - distance[vertices] / limit).astype(np.float32)
-    near = np.isfinite(distance)
-    hold[near] = np.clip(distance[near] / limit - 1.0, 0.0, 1.0)
-    return ClickTargets(vertices.astype(np.int64), targets, weights, hold)
+    labels = np.concatenate([np.ones(len(include), bool), np.zeros(len(exclude), bool)])
+    weight = np.zeros(n)
+    target = np.zeros(n, bool)
+    limit = reach * surface.diagonal
+    spreads = []
+    wrong = mask[clicks] != labels
+    if limit > 0 and wrong.any():
+        slack = DEPTH_SLACK * limit
+        depth_of = {True: _distances(surface.lengths, mask, slack),  # in "in"-clicks' regions: from the highlight
+                    False: _distances(surface.lengths, ~mask, slack)}
+        opposite_distance = {}
+    for c, label, is_wrong in zip(clicks.tolist(), labels.tolist(), wrong.tolist()):
+        record = {"vertex": c, "label": "in" if label else "out", "wrong": is_wrong, "depth": 0.0, "reach": 0.0,
+                  "vertices": 1}
+        spreads.append(record)
+        if limit <= 0 or not is_wrong:
+            continue
+        region = np.flatnonzero(mask != label)  # the wrong-side region, as the prediction has it
+        depth_all = depth_of[label]
+        bounded = bool(np.isfinite(depth_all[c]))  # else no boundary within reach: depth says nothing
+        depth = float(np.clip(depth_all[c], MIN_DEPTH * surface.diagonal, limit)) if bounded else limit
+        radius = min(limit, SPREAD * depth)
+        local = np.searchsorted(region, c)
+        along = np.full(n, np.inf)
+        along[region] = dijkstra(surface.costs[region][:, region], directed=False, indices=local, limit=radius)
+        w = np.clip(FLAT * (1.0 - along / radius), 0.0, 1.0)
+        if bounded:
+            w *= np.clip((DEPTH_SLACK - depth_all / depth) / (DEPTH_SLACK - 1.0), 0.0, 1.0)
+        others = labels != label
+        if others.any():  # leave to an opposite click what is nearer to it
+            if label not in opposite_distance:
+                sources = np.zeros(n, bool)
+                sources[clicks[others]] = True
+                opposite_distance[label] = _distances(surface.costs, sources, 2 * limit)
+            with np.errstate(invalid="ignore"):  # inf / inf where neither reaches: weight 0 there anyway
+                ratio = along / np.maximum(along + opposite_distance[label], 1e-30)
+            w *= np.clip(2.0 * (1.0 - 2.0 * np.nan_to_num(ratio, nan=1.0)), 0.0, 1.0)
+        w[c] = 1.0
+        better = w > weight
+        weight[better], target[better] = w[better], label
+        record.update(depth=depth / surface.diagonal, reach=radius / surface.diagonal, vertices=int((w > 0).sum()))
+    weight[clicks], target[clicks] = 1.0, labels  # a click holds its own vertex whatever spreads there
+    vertices = np.flatnonzero(weight > 0)
+    clicked = np.zeros(n, bool)
+    clicked[clicks] = True
+    hold = (1.0 - weight).astype(np.float32)
+    return ClickTargets(vertices.astype(np.int64), target[vertices].astype(np.float32),
+                        weight[vertices].astype(np.float32), hold, clicked[vertices], spreads)

@@ -1,10 +1,22 @@
-"""Refinement by clicks: continue a highlight from its field with the run's guidance plus the clicks.
+"""Refinement by clicks: continue a highlight from its field with the clicks, then the run's guidance.
 
 :func:`refine` reads a finished (or interrupted) run, starts the field's
 network from the run's weights with a fresh Adam (field files hold no
-optimiser state), adds :class:`~hl.refine.constraint.ClickConstraint` to the
-guidance, optimises for a few hundred iterations and writes a new ordinary
-run directory. The source run is only read.
+optimiser state), works out what each click reaches
+(:mod:`hl.refine.neighbourhood`: the wrong-side region it lands in, as far
+as depth, creases and distance allow), and optimises in two phases:
+
+1. ``click_iterations`` *click-only* iterations: the click term and the
+   hold term alone, evaluated at vertices, no rendering, no guidance (a few
+   milliseconds each), at ``click_lr``;
+2. ``iterations`` *guided* iterations: the run's guidance (CLIP) on rendered
+   views plus the same two terms, at ``lr``, so the guidance has its say
+   near the new boundary.
+
+It writes a new ordinary run directory; the source run is only read. What
+a click does not change (rasteriser, anchors, views, CLIP and its text
+embedding, the surface graph) is kept for the next refinement of the same
+mesh in the same process (:mod:`hl.refine.session`).
 """
 
 from __future__ import annotations
@@ -25,27 +37,37 @@ log = logging.getLogger("hl")
 
 #: Accepted names for ``refine(guidance=...)``.
 GUIDANCE_CHOICES = ("run", "none")
+#: While a clicked vertex is on the wrong side after the click-only iterations, this many more follow ...
+EXTRA_CLICK_ITERATIONS = 10
+#: ... up to this many times ``click_iterations`` in all.
+MAX_CLICK_FACTOR = 3
 
 
 @dataclass
 class RefineConfig:
     """Settings of a refinement (the ``**options`` of :func:`refine`)."""
 
-    iterations: int = 200
-    """Optimisation steps of the refinement."""
-    radius: float = 0.06
-    """Geodesic radius of the disk each click constrains, as a share of the mesh's bounding-box
-    diagonal (0 = the clicked vertices only). Smaller disks need more clicks to move a part; larger
-    ones overshoot at a region's edge (see docs/refine.md for the measurements)."""
+    iterations: int = 0
+    """Guided iterations: the run's guidance (CLIP: a forward and backward pass each) plus the click
+    and hold terms, after the click-only ones. 0 = the clicks alone (CLIP is not even loaded)."""
+    click_iterations: int = 40
+    """Click-only iterations first: the click and hold terms without rendering or guidance (tens of
+    milliseconds each on a CPU)."""
+    reach: float = 0.25
+    """The farthest a click spreads along the surface, as a share of the bounding-box diagonal
+    (0 = the clicked vertices only). Within it the surface evidence decides: the click's wrong-side
+    region, its depth, creases (see :mod:`hl.refine.neighbourhood`)."""
     strength: float = 1.0
     """Weight of the click term against the guidance's loss."""
     hold: float = 1.0
     """Weight of the hold term, which keeps the field where it was away from the clicks (squared change
     of the log-odds from the source field's); without it, the quickest way to obey a click is to shift
     the whole field."""
+    click_lr: float = 2e-3
+    """Adam learning rate of the click-only iterations."""
     lr: float = 1e-4
-    """Adam learning rate (the paper's). A fresh Adam at a higher rate, such as a TargetGuidance fit's
-    2e-3, overshoots: the clicked vertices swing back and forth across the threshold."""
+    """Adam learning rate of the guided iterations (the paper's). A fresh Adam at a training rate such
+    as a TargetGuidance fit's 2e-3 overshoots against the guidance."""
     seed: int | None = None
     """Seed of the view sampling; None = the run's own."""
     device: str | None = None
@@ -55,13 +77,19 @@ class RefineConfig:
     refining a refined run never undoes earlier corrections."""
 
     def validate(self) -> "RefineConfig":
+        def count(x):
+            return isinstance(x, int) and not isinstance(x, bool) and x >= 0
+
         checks = [
-            (isinstance(self.iterations, int) and not isinstance(self.iterations, bool) and self.iterations >= 1,
-             "iterations must be an integer >= 1"),
-            (_number(self.radius) and 0 <= self.radius <= 1, "radius must lie in [0, 1] (share of the diagonal)"),
+            (count(self.iterations), "iterations must be an integer >= 0"),
+            (count(self.click_iterations), "click iterations must be an integer >= 0"),
+            (not count(self.iterations) or not count(self.click_iterations)
+             or self.iterations + self.click_iterations >= 1, "iterations and click iterations are both 0"),
+            (_number(self.reach) and 0 <= self.reach <= 1, "reach must lie in [0, 1] (share of the diagonal)"),
             (_number(self.strength) and self.strength > 0, "strength must be > 0"),
             (_number(self.hold) and self.hold >= 0, "hold must be >= 0"),
             (_number(self.lr) and self.lr > 0, "learning rate must be > 0"),
+            (_number(self.click_lr) and self.click_lr > 0, "click learning rate must be > 0"),
             (self.seed is None or (isinstance(self.seed, int) and not isinstance(self.seed, bool)),
              "seed must be an integer"),
         ]
@@ -157,8 +185,12 @@ def _earlier_clicks(field, n_vertices: int) -> dict | None:
             for key in ("include", "exclude")}
 
 
-def _choose_guidance(guidance, src: Source):
-    """(guidance to pass to the Highlighter, or None for the run's CLIP; a label for the records)."""
+def _choose_guidance(guidance, src: Source, guided: bool = True):
+    """(guidance for the guided iterations, or None for the run's CLIP; a label for the records).
+
+    ``guided``: whether there are guided iterations (without, a guidance that cannot be rebuilt
+    goes unmentioned: nothing would have used it).
+    """
     from .constraint import NoGuidance
 
     if guidance is not None and not isinstance(guidance, str):
@@ -174,9 +206,10 @@ def _choose_guidance(guidance, src: Source):
         if made_with == "none":  # a refinement without guidance: nothing was lost
             return NoGuidance(), "none"
         where = src.run_dir if src.run_dir is not None else "this highlight"
-        log.warning("%s was fitted with %s guidance, which cannot be rebuilt from its files; refining with "
-                    "the clicks and the hold term alone (guidance 'none'; in Python pass guidance= to choose)",
-                    where, made_with)
+        if guided:
+            log.warning("%s was fitted with %s guidance, which cannot be rebuilt from its files; its guided "
+                        "iterations use the clicks and the hold term alone (guidance 'none'; in Python pass "
+                        "guidance= to choose)", where, made_with)
     return NoGuidance(), "none"
 
 
@@ -203,10 +236,10 @@ def _check_output(run_dir: Path, src: Source, overwrite: bool) -> None:
     prepare_run_dir(run_dir, overwrite=overwrite, create=False)
 
 
-def refine(source, include=(), exclude=(), *, include_points=None, exclude_points=None, iterations: int = 200,
+def refine(source, include=(), exclude=(), *, include_points=None, exclude_points=None, iterations: int | None = None,
            guidance=None, run_dir=None, overwrite: bool = False, progress: bool = True, callback=None,
            **options):
-    """Continue a highlight from its current field with the run's guidance plus clicks.
+    """Continue a highlight from its current field with the clicks, then the run's guidance.
 
     Parameters
     ----------
@@ -216,10 +249,11 @@ def refine(source, include=(), exclude=(), *, include_points=None, exclude_point
         Vertex ids (input vertex order) marked "in" / "out".
     include_points, exclude_points : (k, 3) array_like, optional
         Points in mesh coordinates, snapped to their nearest vertex.
-    iterations : int
-        Optimisation steps of the refinement.
+    iterations : int, optional
+        Guided iterations (default :attr:`RefineConfig.iterations`), after
+        :attr:`RefineConfig.click_iterations` click-only ones.
     guidance : None, 'run', 'none' or Guidance
-        What the field is optimised against besides the clicks and the hold term. None / 'run':
+        What the guided iterations optimise against besides the clicks and the hold term. None / 'run':
         the run's own (CLIP rebuilt from its config: model, prompt, precision); a run fitted with
         another guidance (e.g. TargetGuidance, whose target is not saved) falls back to 'none'
         with a warning. 'none': the clicks and the hold term alone (fast: no CLIP). A Guidance
@@ -228,18 +262,20 @@ def refine(source, include=(), exclude=(), *, include_points=None, exclude_point
         The new run directory to write (never the source's; see :func:`refined_run_dir`).
     overwrite : bool
         Allow a non-empty ``run_dir``.
-    progress : bool
-        Progress bars.
+    progress : bool or {'bar', 'lines', 'none'}
+        Progress display.
     callback : callable(done: int, total: int), optional
-        Called after every iteration.
+        Called after every iteration (click-only and guided: ``total`` counts both, and grows when
+        a click needs more click-only iterations to be obeyed).
     **options
-        Fields of :class:`RefineConfig`: ``radius``, ``strength``, ``hold``, ``lr``, ``seed``,
-        ``device``, ``keep_clicks``.
+        Fields of :class:`RefineConfig`: ``click_iterations``, ``reach``, ``strength``, ``hold``,
+        ``click_lr``, ``lr``, ``seed``, ``device``, ``keep_clicks``.
 
     Returns
     -------
     Highlight
-        The refined highlight; ``result.field.meta`` records ``clicks`` and ``refined_from``.
+        The refined highlight; ``result.field.meta`` records ``clicks`` (with what each one reached)
+        and ``refined_from``.
 
     Raises
     ------
@@ -252,15 +288,19 @@ def refine(source, include=(), exclude=(), *, include_points=None, exclude_point
     >>> result = hl.refine("runs/dog-hat", include=[812, 813], exclude=[40], run_dir="runs/dog-hat-2")  # doctest: +SKIP
     """
     from .. import run_dir as runs
-    from ..highlighter import Highlighter, Interrupted
+    from ..highlighter import Interrupted
     from .constraint import ClickConstraint
     from .neighbourhood import click_targets
+    from .session import session
 
     names = {f.name for f in dataclasses.fields(RefineConfig)}
     unknown = sorted(set(options) - names)
     if unknown:
         raise InputError(f"refine: unknown option(s) {', '.join(unknown)} (known: {', '.join(sorted(names))})")
-    settings = RefineConfig(iterations=iterations, **options).validate()
+    if iterations is not None:
+        options["iterations"] = iterations
+    settings = RefineConfig(**options).validate()
+    clock = _Clock()
     src = load_source(source)
     n = src.mesh.n_vertices
     new_in = np.union1d(check_vertex_ids(include, n, "include"),
@@ -276,47 +316,155 @@ def refine(source, include=(), exclude=(), *, include_points=None, exclude_point
     if run_dir is not None:  # checked before anything heavy loads, written only once it has
         run_dir = Path(run_dir)
         _check_output(run_dir, src, overwrite)
-    inner, guidance_label = _choose_guidance(guidance, src)
+    inner, guidance_label = _choose_guidance(guidance, src, settings.iterations > 0)
 
     config = src.config
-    config.optim.iterations = settings.iterations
-    config.optim.snapshot_every = 0
+    total = settings.click_iterations + settings.iterations
+    config.optim.iterations = total
+    config.optim.snapshot_every = total  # the progress figure: the source field and the refined one
     config.optim.lr = settings.lr
     for name, target in (("seed", config.optim), ("device", config)):
         if getattr(settings, name) is not None:
             setattr(target, name, getattr(settings, name))
-    highlighter = Highlighter(src.mesh, config, inner, progress)
-    highlighter.desc = "refine"
-    if not _same_frame(highlighter.normalizer, src.field.normalizer):
-        raise InputError(f"{src.run_dir or 'source'}: its field was fitted in another frame than its mesh "
-                         f"(different up axis or geometry); it cannot be continued")
-    targets = click_targets(src.mesh.V, src.mesh.F, clicks_in, clicks_out, settings.radius)
-    mlp = copy.deepcopy(src.field.mlp).to(highlighter.device).train()
-    highlighter.guidance = ClickConstraint(highlighter.guidance, mlp, highlighter.V_unit, targets,
-                                           settings.strength, settings.hold)
-    record = {
-        "refined_from": {"run": str(src.run_dir.resolve()) if src.run_dir is not None else None,
-                         "iterations_done": src.field.meta.get("iterations"), "guidance": guidance_label},
-        "clicks": {"include": clicks_in.tolist(), "exclude": clicks_out.tolist(), "radius": settings.radius,
-                   "strength": settings.strength, "hold": settings.hold,
-                   "constrained_vertices": int(len(targets.vertices))},
-    }
-    highlighter.build_bank()
-    if run_dir is not None:
-        runs.prepare_run_dir(run_dir, overwrite=overwrite)
-        runs.write_run_start(run_dir, highlighter, extra=record)
-    try:
-        result = highlighter.run(run_dir, start=mlp, callback=callback)
-    except Interrupted as stopped:
-        stopped.result.field.meta.update(record)
+    clock.lap("load")
+    with session(src.mesh, config.validate(), progress) as kept:
+        clip_lineage = inner is None  # a CLIP run: refined with CLIP when there are guided iterations
+        if clip_lineage:  # (none: CLIP is not even loaded, and the field still records that it is a CLIP run's)
+            inner = kept.clip_guidance() if settings.iterations else _no_guidance()
+        highlighter = kept.use(inner, config)
+        highlighter.desc = "refine"
+        if not _same_frame(highlighter.normalizer, src.field.normalizer):
+            raise InputError(f"{src.run_dir or 'source'}: its field was fitted in another frame than its mesh "
+                             f"(different up axis or geometry); it cannot be continued")
+        surface = kept.surface
+        clock.lap("prepare")
+        targets = click_targets(surface, clicks_in, clicks_out, src.p >= config.threshold, settings.reach)
+        mlp = copy.deepcopy(src.field.mlp).to(highlighter.device).train()
+        constraint = ClickConstraint(highlighter.guidance, mlp, highlighter.V_unit, targets,
+                                     settings.strength, settings.hold, seed=config.optim.seed)
+        highlighter.guidance = constraint
+        clock.lap("spread")
+        record = {
+            "refined_from": {"run": str(src.run_dir.resolve()) if src.run_dir is not None else None,
+                             "iterations_done": src.field.meta.get("iterations"), "guidance": guidance_label},
+            "clicks": {"include": clicks_in.tolist(), "exclude": clicks_out.tolist(), "reach": settings.reach,
+                       "strength": settings.strength, "hold": settings.hold,
+                       "click_iterations": settings.click_iterations, "guided_iterations": settings.iterations,
+                       "constrained_vertices": len(targets.vertices), "spreads": targets.spreads},
+        }
         if run_dir is not None:
-            runs.write_run(run_dir, stopped.result, highlighter, complete=False)
-        raise
-    result.field.meta.update(record)
-    if run_dir is not None:
-        runs.write_run(run_dir, result, highlighter, complete=True)
+            runs.prepare_run_dir(run_dir, overwrite=overwrite)
+            runs.write_run_start(run_dir, highlighter, extra=record)
+        state = _optimise(highlighter, constraint, mlp, settings, src.p, callback)
+        click_only = state.planned - settings.iterations
+        clock.seconds["click-only"] = sum(h["seconds"] for h in state.history[:click_only])
+        clock.seconds["guided"] = sum(h["seconds"] for h in state.history[click_only:])
+        result = highlighter._result(mlp, state)
+        result.field.meta.update(record)
+        if clip_lineage:  # what a later refinement with guided iterations rebuilds
+            result.field.meta.update(guidance="clip", clip=config.clip)
+        clock.lap("optimise")
+        complete = state.iteration == state.planned
+        record["clicks"]["click_iterations"] = click_only
+        if state.planned != total:  # more click-only iterations than planned, to obey every click
+            config.optim.iterations = highlighter.config.optim.iterations = state.planned
+            if run_dir is not None:
+                runs.write_config(run_dir, highlighter.config)
+        if run_dir is not None:
+            runs.write_run(run_dir, result, highlighter, complete=complete)
+            clock.lap("write")
+            runs.update_run_record(run_dir, seconds=clock.rounded())
+        if not complete:
+            raise Interrupted(result, None)
+    log.info("%s", clock.summary(len(clicks_in) + len(clicks_out), len(targets.vertices), click_only,
+                                 settings.iterations))
     _report_disobeyed(result, clicks_in, clicks_out)
     return result
+
+
+def _optimise(highlighter, constraint, mlp, settings: RefineConfig, p_source: np.ndarray, callback):
+    """Click-only iterations (more while a click is disobeyed), then guided ones; the final state.
+
+    Each phase runs in the shared loop (:func:`hl.loop.optimise`: progress, Ctrl-C); when the
+    click-only iterations leave a clicked vertex on the wrong side, :data:`EXTRA_CLICK_ITERATIONS`
+    more follow, up to :data:`MAX_CLICK_FACTOR` times ``click_iterations``, so that every click is
+    obeyed and the guided iterations start from a field that obeys them.
+    """
+    import torch
+
+    from ..checkpoint import TrainingState
+    from ..loop import optimise
+
+    mlp, optimizer, generator = highlighter.new_state(mlp)
+    exact = highlighter.config.optim.field_budget is None
+    state = TrainingState(0, [], [])
+    renders = constraint.guidance.name != "none"  # without guidance a guided iteration renders for nothing
+    click_until = settings.click_iterations
+
+    def step():
+        click_only = state.iteration < click_until
+        for group in optimizer.param_groups:
+            group["lr"] = settings.click_lr if click_only else settings.lr
+        if click_only or not renders:  # no rendering, no guidance
+            loss, similarity = constraint.click_loss(generator)
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            optimizer.step()
+            return float(loss.detach()), similarity
+        return highlighter.step(mlp, optimizer, generator, exact=exact)
+
+    def run(until: int, first: bool) -> bool:
+        """Iterate up to ``until``; False when stopped (Ctrl-C)."""
+        overall = click_until + settings.iterations
+        optimise(step, state, until, highlighter.device, progress=highlighter.progress, desc="refine",
+                 # the progress figure shows the source (its probabilities: the field needs no evaluation) and
+                 # the result
+                 snapshot=(lambda: torch.as_tensor(p_source)) if first else None, snapshot_every=max(until, 1),
+                 callback=None if callback is None else lambda done, _: callback(done, overall))
+        return state.iteration == until
+
+    mlp.train()
+    going = run(click_until, True) if click_until else True
+    limit = MAX_CLICK_FACTOR * settings.click_iterations
+    while going and click_until and click_until < limit and constraint.disobeyed():
+        click_until = min(click_until + EXTRA_CLICK_ITERATIONS, limit)
+        going = run(click_until, False)
+    if going and settings.iterations:
+        run(click_until + settings.iterations, not settings.click_iterations)
+    state.planned = click_until + settings.iterations
+    return state
+
+
+class _Clock:
+    """Seconds spent in each phase of a refinement (what ``run.json`` records as ``seconds``)."""
+
+    def __init__(self):
+        import time
+
+        self._now = time.perf_counter
+        self.start = self.last = self._now()
+        self.seconds: dict[str, float] = {}
+
+    def lap(self, phase: str) -> None:
+        now = self._now()
+        self.seconds[phase] = self.seconds.get(phase, 0.0) + now - self.last
+        self.last = now
+
+    def rounded(self) -> dict:
+        return {**{k: round(v, 3) for k, v in self.seconds.items()}, "total": round(self._now() - self.start, 3)}
+
+    def summary(self, clicks: int, reached: int, click_only: int, guided: int) -> str:
+        s = self.seconds
+        guided = f" and {guided} guided ({s.get('guided', 0):.2f} s)" if guided else ""
+        return (f"refine: {clicks} click{'s' if clicks != 1 else ''} reach {reached} vertices; "
+                f"{click_only} click-only iterations ({s.get('click-only', 0):.2f} s){guided}; "
+                f"{self._now() - self.start:.2f} s in all (prepared in {s.get('prepare', 0):.2f} s)")
+
+
+def _no_guidance():
+    from .constraint import NoGuidance
+
+    return NoGuidance()
 
 
 def _same_frame(a, b) -> bool:
@@ -330,5 +478,5 @@ def _report_disobeyed(result, include: np.ndarray, exclude: np.ndarray) -> None:
     wrong = int((p[include] < threshold).sum() + (p[exclude] >= threshold).sum())
     if wrong:
         log.warning("%d of %d clicked vertices are still on the wrong side of p = %g after %d iterations; "
-                    "refine again (more iterations or a higher strength)", wrong, len(include) + len(exclude),
+                    "refine again (more click iterations or a higher strength)", wrong, len(include) + len(exclude),
                     threshold, result.iterations_done)

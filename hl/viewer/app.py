@@ -34,7 +34,8 @@ log = logging.getLogger("hl")
 
 LAYOUTS = ("side by side", "one at a time")
 CLICK_MODES = ("look", "mark in", "mark out")
-DEFAULT_REFINE_ITERATIONS = 200
+#: Guided iterations of a refinement (after its click-only ones): hl.refine's default.
+DEFAULT_REFINE_ITERATIONS = 0
 
 
 class Viewer:
@@ -262,8 +263,8 @@ class Viewer:
             item = self.items[index]
             iterations = int(self._h["iterations"].value if iterations is None else iterations)
             problem = self._refine_problem(item)
-            if problem is None and iterations < 1:
-                problem = "iterations must be at least 1"
+            if problem is None and iterations < 0:
+                problem = "guided iterations must be 0 or more"
             if problem is not None:
                 self._set_refine_status(problem)
                 return None
@@ -273,7 +274,8 @@ class Viewer:
             job = RefineJob(item.path, include, exclude, iterations, self._refine_progress,
                             lambda out: self._refine_done(index, out, include, exclude), self._refine_failed)
             self.job = job
-            self._set_refine_status(f"refining {item.name} for {iterations} iterations into {job.out_dir.name} ...")
+            self._set_refine_status(f"refining {item.name} ({iterations} guided iterations after the click-only ones) "
+                                    f"into {job.out_dir.name} ...")
             if "progress" in self._h:
                 self._h["progress"].value = 0.0
                 self._h["progress"].visible = True
@@ -311,7 +313,7 @@ class Viewer:
             self.scenes[source].show_clicks(self.clicks[source])
             self.add_item(item)
             note = (f"; {wrong} of {len(include) + len(exclude)} clicked vertices are still on the wrong side: refine again "
-                    f"(more iterations)" if wrong else "")
+                    f"(it continues with them)" if wrong else "")
             self._set_refine_status(f"wrote {out_dir} (the source run is unchanged){note}")
 
     def _refine_failed(self, message: str, user_error: bool) -> None:
@@ -554,7 +556,9 @@ class Viewer:
             h["clicks"] = gui.add_markdown("")
             h["undo"] = gui.add_button("Undo last click")
             h["clear"] = gui.add_button("Clear clicks")
-            h["iterations"] = gui.add_number("Iterations", DEFAULT_REFINE_ITERATIONS, min=1, max=100000, step=1)
+            h["iterations"] = gui.add_number("Guided iterations", DEFAULT_REFINE_ITERATIONS, min=0, max=100000, step=1,
+                                             hint="iterations with the run's guidance (CLIP) after the click-only "
+                                                  "ones; 0 = the clicks alone")
             h["refine"] = gui.add_button("Refine", hint="continue the optimisation with the clicks as constraints; "
                                                         "writes a new run directory beside this one")
             h["progress"] = gui.add_progress_bar(0.0, visible=False, animated=True)

@@ -26,6 +26,7 @@ class RefineJob:
     run_dir : path of the source run
     include, exclude : lists of vertex ids
     iterations : int
+        Guided iterations (after hl.refine's click-only ones).
     on_progress : callable (done, total)
     on_done : callable (new run directory)
     on_error : callable (message, is_input_error)

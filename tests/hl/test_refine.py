@@ -12,6 +12,8 @@ from hl.cli import main as hl_main
 from hl.guidance import TargetGuidance
 from hl.refine.neighbourhood import click_targets
 from hl.refine.refiner import RefineConfig
+from hl.refine.session import clear_sessions
+from hl.refine.surface import surface_graph
 
 TINY = ["--clip", "hl-tiny:random", "--no-progress", "--device", "cpu", "--bank-size", "16"]
 
@@ -68,13 +70,15 @@ def test_refine_obeys_clicks_writes_a_new_run_and_leaves_the_source_untouched(ca
                        callback=lambda done, total: calls.append((done, total)))
     assert obeyed(result.probabilities, include, exclude)
     assert tree(target_run) == before  # byte for byte
-    assert calls[0] == (1, 200) and calls[-1] == (200, 200) and len(calls) == 200
+    total = result.iterations_done  # click-only (more while a click is disobeyed), then guided
+    assert total >= RefineConfig().click_iterations + RefineConfig().iterations
+    assert calls[0][0] == 1 and calls[-1] == (total, total) and len(calls) == total
     # an ordinary run directory: what hl-edit --run, hl-segment --runs and hl view read
     hm = hl.load_run(out)
     np.testing.assert_array_equal(hm.p, result.probabilities)
     np.testing.assert_allclose(hm.field.query(V), result.probabilities, atol=1e-6)
     record = json.loads((out / "run.json").read_text())
-    assert record["status"] == "complete" and record["iterations_done"] == 200
+    assert record["status"] == "complete" and record["iterations_done"] == total
     assert record["refined_from"]["run"] == str(target_run.resolve())
     assert record["clicks"]["include"] == sorted(include) and record["clicks"]["exclude"] == sorted(exclude)
     assert json.loads((out / "field.json").read_text())["meta"]["clicks"]["include"] == sorted(include)
@@ -86,7 +90,8 @@ def test_the_hold_term_keeps_the_field_where_it_was_away_from_the_clicks(capsule
     V, F, _ = capsule
     include, exclude = clicks_for(V)
     source = hl.load_run(target_run)
-    far = click_targets(V, F, np.array(include), np.array(exclude), radius=RefineConfig().radius).hold == 1
+    far = click_targets(surface_graph(V, F), np.array(include), np.array(exclude), source.p >= 0.5,
+                        RefineConfig().reach).hold == 1
     held = hl.refine(target_run, include, exclude, guidance="none", progress=False)
     loose = hl.refine(target_run, include, exclude, guidance="none", progress=False, hold=0.0)
     assert obeyed(held.probabilities, include, exclude)
@@ -122,7 +127,7 @@ def test_hl_refine_cli_with_the_tiny_random_clip(tmp_path, capsys):
     before = tree(source)
     capsys.readouterr()
     code = hl_main(["refine", str(source), "--include", ",".join(map(str, include)), "--exclude",
-                    str(exclude[0]), "--exclude", str(exclude[1]), "--iterations", "150", "--no-progress"])
+                    str(exclude[0]), "--exclude", str(exclude[1]), "--iterations", "3", "--no-progress"])
     out = tmp_path / "ball-top-refined-1"
     assert code == 0, capsys.readouterr().err
     assert "4 of 4 clicks obeyed" in capsys.readouterr().out
@@ -130,8 +135,9 @@ def test_hl_refine_cli_with_the_tiny_random_clip(tmp_path, capsys):
     refined = hl.load_run(out)
     assert obeyed(refined.p, include, exclude)
     config = json.loads((out / "config.json").read_text())
-    assert config["clip"] == "hl-tiny:random" and config["optim"]["iterations"] == 150
+    assert config["clip"] == "hl-tiny:random" and config["optim"]["iterations"] == RefineConfig().click_iterations + 3
     assert refined.field.meta["guidance"] == "clip"  # refined with the run's own CLIP guidance
+    assert json.loads((out / "run.json").read_text())["clicks"]["guided_iterations"] == 3
     # the next refinement's default name does not overwrite this one
     assert hl.refine.refined_run_dir(source).name == "ball-top-refined-2"
 
@@ -141,14 +147,16 @@ def test_cli_on_a_target_guidance_run_says_it_refines_with_the_clicks_alone(caps
     include, exclude = clicks_for(V)
     capsys.readouterr()
     code = hl_main(["refine", str(target_run), "--include", ",".join(map(str, include)),
-                    "--exclude", ",".join(map(str, exclude)), "-o", str(tmp_path / "r"), "--no-progress"])
+                    "--exclude", ",".join(map(str, exclude)), "-o", str(tmp_path / "r"), "--no-progress",
+                    "--iterations", "2"])
     err = capsys.readouterr().err
     assert code == 0
     assert "fitted with target guidance, which cannot be rebuilt" in err and "clicks and the hold term alone" in err
     assert obeyed(hl.load_run(tmp_path / "r").p, include, exclude)
     # a refinement continues with hl refine and its recorded clicks, never with hl highlight --resume
-    assert hl_main(["refine", str(tmp_path / "r"), "--iterations", "20", "-o", str(tmp_path / "r2"),
+    assert hl_main(["refine", str(tmp_path / "r"), "--click-iterations", "5", "-o", str(tmp_path / "r2"),
                     "--no-progress"]) == 0
+    assert "cannot be rebuilt" not in capsys.readouterr().err  # no guided iterations: nothing to warn about
     record = json.loads((tmp_path / "r2" / "run.json").read_text())
     assert record["clicks"]["include"] == sorted(include) and record["clicks"]["exclude"] == sorted(exclude)
     capsys.readouterr()
@@ -162,3 +170,65 @@ def test_hl_refine_stays_callable_after_its_submodules_are_imported(target_run):
     assert callable(hl.refine)
     with pytest.raises(hl.InputError, match="nothing to refine"):
         hl.refine(target_run, include=[])
+
+
+@pytest.fixture(scope="module")
+def grown_run(capsule, tmp_path_factory):
+    """A run fitted (TargetGuidance) to a WRONG region: the top of the cap (z > 0.78) grown down to z > 0.63.
+
+    (The capsule's cylinder has no vertices between its two end rings at z = +-0.6, so the band
+    lies on the hemisphere: three rings of 24 vertices.)
+    """
+    V, F, _ = capsule
+    config = hl.preset("paper", object="capsule", region="top")
+    config.up = "z"
+    config.optim.iterations, config.optim.lr = 150, 2e-3
+    config.views.bank_size, config.views.primary_view, config.render.resolution = 16, (0.0, 0.0), 64
+    run_dir = tmp_path_factory.mktemp("runs") / "capsule-grown"
+    hl.highlight((V, F), config=config, guidance=TargetGuidance(V[:, 2] > 0.63), run_dir=run_dir, progress=False)
+    return run_dir
+
+
+def test_a_click_just_outside_the_true_edge_takes_spill_away_and_keeps_the_part(capsule, grown_run):
+    V, F, _ = capsule
+    truth, start = V[:, 2] > 0.78, hl.load_run(grown_run).mask
+    assert np.all(start[truth]) and (start & ~truth).sum() > 50  # the whole top and a band below it
+    spill = np.flatnonzero(start & ~truth)
+    click = int(spill[np.argmax(V[spill, 2])])  # the wrong vertex nearest the true edge (z = 0.78)
+    result = hl.refine(grown_run, exclude=[click], guidance="none", progress=False)
+    mask = result.mask
+    assert not mask[click]
+    assert mask[truth].mean() >= 0.98  # the part the click's depth says is right stays highlighted
+
+    def iou(m):
+        return (m & truth).sum() / (m | truth).sum()
+
+    assert iou(mask) > iou(start)  # some of the spill around the click is gone, nothing right is lost
+    spread = result.field.meta["clicks"]["spreads"][0]
+    assert spread["wrong"] and spread["vertices"] > 1  # the click spread beyond its own vertex ...
+    assert spread["reach"] < 0.25  # ... as far as its depth allows (3 times it), not the full reach
+
+
+def test_successive_refinements_of_a_mesh_reuse_what_a_click_does_not_change(capsule, target_run):
+    V, F, target = capsule
+    include, exclude = clicks_for(V)
+    clear_sessions()
+    options = dict(guidance=TargetGuidance(target), progress=False, iterations=2, click_iterations=10)
+    fresh = hl.refine(target_run, include[:1], **options)
+    from hl.refine import session as sessions
+
+    kept = sessions._kept
+    assert kept is not None and kept.highlighter.bank.rasterised <= 2 * kept.highlighter.config.views.n_views
+    again = hl.refine(target_run, include[:1], **options)
+    assert sessions._kept is kept  # the same rasteriser, anchors, views and surface graph
+    np.testing.assert_array_equal(again.probabilities, fresh.probabilities)  # and the same result, bit for bit
+    hl.refine(fresh, include[1:], exclude, **options)  # another source, the same mesh and settings
+    assert sessions._kept is kept
+    hl.refine(target_run, include[:1], **{**options, "seed": 5})  # other views: prepared anew
+    assert sessions._kept is not kept
+
+
+def test_the_help_states_refine_configs_defaults():
+    from hl.refine.cli import DEFAULTS
+
+    assert DEFAULTS == {name: getattr(RefineConfig(), name) for name in DEFAULTS}

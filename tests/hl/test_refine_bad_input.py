@@ -40,8 +40,10 @@ CASES = {
     "point off the mesh": (["--include-points", "5,5,5"], "point 5,5,5 is"),
     "in and out": (["--include", "4,5", "--exclude", "5"], "vertex 5 is marked both in (include) and out"),
     "no clicks": ([], "nothing to refine"),
-    "zero iterations": (["--include", "1", "--iterations", "0"], "iterations must be an integer >= 1"),
-    "negative radius": (["--include", "1", "--radius", "-1"], "radius must lie in [0, 1]"),
+    "negative iterations": (["--include", "1", "--iterations", "-1"], "iterations must be an integer >= 0"),
+    "no iterations at all": (["--include", "1", "--iterations", "0", "--click-iterations", "0"],
+                             "iterations and click iterations are both 0"),
+    "negative reach": (["--include", "1", "--reach", "-1"], "reach must lie in [0, 1]"),
 }
 
 

@@ -6,7 +6,9 @@ import trimesh
 
 from hl.errors import InputError
 from hl.refine.clicks import check_vertex_ids, merge_clicks, snap_to_vertices
-from hl.refine.neighbourhood import click_targets
+from hl.refine.neighbourhood import DEPTH_SLACK, MIN_DEPTH, click_targets
+from hl.refine.surface import CONVEX_SHARE, CREASE_WEIGHT, edge_graph, surface_graph
+from scipy.sparse.csgraph import dijkstra
 
 
 def two_spheres(gap=0.05):
@@ -52,28 +54,115 @@ def test_new_clicks_override_earlier_opposite_ones():
         merge_clicks(np.array([3]), np.array([3]))
 
 
-def test_a_disk_follows_the_surface_not_space():
+def spread_of(V, F, mask, include=(), exclude=(), reach=0.25):
+    """Per vertex, the weight of the click term (0 where no click reaches) and its target."""
+    targets = click_targets(surface_graph(V, F), np.array(include, np.int64), np.array(exclude, np.int64),
+                            np.asarray(mask, bool), reach)
+    weight, label = np.zeros(len(V)), np.full(len(V), -1.0)
+    weight[targets.vertices], label[targets.vertices] = targets.weights, targets.targets
+    return weight, label, targets
+
+
+def test_a_click_follows_the_surface_not_space():
     V, F = two_spheres(gap=0.02)
+    mask = np.ones(len(V), bool)  # both spheres highlighted: an "out" click is on the wrong side
     rightmost = int(np.argmax(np.where(np.arange(len(V)) < 642, V[:, 0], -np.inf)))  # facing the other sphere
-    targets = click_targets(V, F, np.array([rightmost]), np.array([], np.int64), radius=0.1)
-    assert rightmost in targets.vertices and len(targets.vertices) > 5
-    assert np.all(targets.vertices < 642)  # never jumps the gap to the other sphere
-    assert targets.weights[targets.vertices == rightmost] == 1 and np.all(targets.weights <= 1)
-    assert np.all(targets.targets == 1)
-    # the hold is released inside the disk and holds fully far away, including the other sphere
-    assert np.all(targets.hold[targets.vertices] == 0) and np.all(targets.hold[642:] == 1)
+    weight, label, targets = spread_of(V, F, mask, exclude=[rightmost])
+    assert weight[rightmost] == 1 and (weight > 0).sum() > 5 and np.all(label[weight > 0] == 0)
+    assert np.all(weight[642:] == 0)  # never jumps the gap to the other sphere
+    # the hold is released where the click reaches and holds fully elsewhere, including the other sphere
+    np.testing.assert_allclose(targets.hold, 1 - weight, atol=1e-6)
+    assert np.all(targets.hold[642:] == 1)
 
 
-def test_each_vertex_takes_the_label_of_its_nearest_click():
+def test_a_click_never_crosses_the_boundary_of_the_current_region():
     V, F = two_spheres()
-    top, bottom = int(np.argmax(V[:642, 1])), int(np.argmin(V[:642, 1]))
-    targets = click_targets(V, F, np.array([top]), np.array([bottom]), radius=0.5)
-    inside = targets.targets == 1
-    assert np.all(V[targets.vertices[inside], 1] > -0.2) and np.all(V[targets.vertices[~inside], 1] < 0.2)
+    mask = V[:, 1] > 0.2  # a cap on each sphere
+    inside = int(np.argmax(np.where(np.arange(len(V)) < 642, V[:, 1], -np.inf)))  # the first cap's top
+    weight, label, _ = spread_of(V, F, mask, exclude=[inside])
+    assert np.all(mask[weight > 0]) and np.all(label[weight > 0] == 0)
+    outside = int(np.argmin(np.where(np.arange(len(V)) < 642, V[:, 1], np.inf)))  # the first sphere's bottom
+    weight, label, _ = spread_of(V, F, mask, include=[outside])
+    assert np.all(~mask[weight > 0]) and np.all(label[weight > 0] == 1) and (weight > 0).sum() > 20
 
 
-def test_radius_zero_constrains_the_clicks_only():
+def test_a_click_deep_in_a_wholly_wrong_region_clears_it_and_one_on_its_edge_only_a_shallow_band():
     V, F = two_spheres()
-    targets = click_targets(V, F, np.array([1, 2]), np.array([3]), radius=0.0)
+    first = np.arange(len(V)) < 642
+    mask = first & (V[:, 1] > 0.5)  # a cap of about 70 vertices, 0.5 deep at its top
+    top = int(np.argmax(np.where(first, V[:, 1], -np.inf)))
+    weight, _, _ = spread_of(V, F, mask, exclude=[top], reach=1.0)
+    assert (weight[mask] > 0.5).mean() > 0.9
+    depth = dijkstra(edge_graph(V, F), directed=False, indices=np.flatnonzero(first & ~mask), min_only=True)
+    rim = np.flatnonzero(mask & (depth > 0))
+    edge = int(rim[np.argmin(depth[rim])])  # a highlighted vertex next to the boundary
+    weight, _, targets = spread_of(V, F, mask, exclude=[edge])
+    assert targets.spreads[0]["wrong"] and targets.spreads[0]["depth"] == pytest.approx(MIN_DEPTH)
+    deep = depth > DEPTH_SLACK * MIN_DEPTH * np.linalg.norm(V.max(axis=0) - V.min(axis=0))
+    assert np.all(weight[deep] == 0) and (weight > 0).sum() > 1  # what lies deeper than the click is left alone
+
+
+def test_a_click_the_prediction_already_agrees_with_pins_its_vertex_only():
+    V, F = two_spheres()
+    mask = V[:, 1] > 0.2
+    agreeing = int(np.flatnonzero(mask)[0])
+    weight, label, targets = spread_of(V, F, mask, include=[agreeing])
+    assert np.flatnonzero(weight).tolist() == [agreeing] and not targets.spreads[0]["wrong"]
+
+
+def test_a_spread_stops_before_an_opposite_click():
+    V, F = two_spheres()
+    first = np.arange(len(V)) < 642
+    mask = first.copy()  # all of the first sphere highlighted
+    top, bottom = int(np.argmax(np.where(first, V[:, 1], -np.inf))), int(np.argmin(np.where(first, V[:, 1], np.inf)))
+    alone, _, _ = spread_of(V, F, mask, exclude=[top], reach=1.0)
+    weight, label, _ = spread_of(V, F, mask, include=[bottom], exclude=[top], reach=1.0)
+    assert alone[V[:, 1] < -0.2].max() > 0  # alone, the "out" click would reach the lower half
+    assert label[bottom] == 1 and np.all(weight[(V[:, 1] < -0.1) & (label == 0)] == 0)
+
+
+def folded_sheet(fold: bool):
+    """A 21 x 21 grid, flat, or folded 90 degrees along its middle column into a concave corner."""
+    u, v = np.meshgrid(np.linspace(-1, 1, 21), np.linspace(-1, 1, 21))
+    x, y = u.ravel(), v.ravel()
+    V = np.stack([x, y, np.zeros_like(x)], axis=1)
+    if fold:  # the half x > 0 turned up: a floor meeting a wall, normals facing each other
+        V = np.stack([np.minimum(x, 0), y, np.maximum(x, 0)], axis=1)
+    ids = np.arange(21 * 21).reshape(21, 21)
+    a, b, c, d = ids[:-1, :-1].ravel(), ids[:-1, 1:].ravel(), ids[1:, :-1].ravel(), ids[1:, 1:].ravel()
+    F = np.concatenate([np.stack([a, b, d], 1), np.stack([a, d, c], 1)]).astype(np.int64)
+    return V, F, x
+
+
+def test_creases_stop_a_spread():
+    for fold in (False, True):
+        V, F, x = folded_sheet(fold)
+        near_fold = int(np.argmin(np.abs(x + 0.2) + np.abs(V[:, 1])))  # on the floor, 0.2 from the fold
+        weight, _, _ = spread_of(V, F, np.ones(len(V), bool), exclude=[near_fold])
+        beyond = weight[x > 0.1].max()
+        if fold:
+            assert beyond < 0.5 * flat_beyond  # the concave fold holds most of the spread back
+        else:
+            flat_beyond = beyond
+            assert flat_beyond > 0.5
+
+
+def test_reach_zero_constrains_the_clicks_only():
+    V, F = two_spheres()
+    targets = click_targets(surface_graph(V, F), np.array([1, 2]), np.array([3]), np.zeros(len(V), bool), 0.0)
     assert sorted(targets.vertices.tolist()) == [1, 2, 3]
     assert targets.hold[[1, 2, 3]].tolist() == [0, 0, 0] and targets.hold.sum() == len(V) - 3
+
+
+def test_creases_take_a_toll_on_their_vertices():
+    V, F, x = folded_sheet(True)
+    graph = surface_graph(V, F)
+    on_fold = np.isclose(x[graph.edges[:, 0]], 0) & np.isclose(x[graph.edges[:, 1]], 0)
+    bend = (90 - 5) / 90  # 90 degrees, concave, beyond the ordinary 5 of a mesh whose median edge is flat
+    assert np.allclose(graph.bend[on_fold], bend) and np.allclose(graph.bend[~on_fold], 0.0, atol=1e-9)
+    assert np.allclose(graph.strength, bend * np.isclose(x, 0))  # the fold's vertices, no others
+    i, j = graph.edges[~on_fold & np.isclose(x[graph.edges[:, 1]], 0)][0]  # an edge from the floor onto the fold
+    assert graph.costs[i, j] == pytest.approx(graph.lengths[i, j] * (1 + CREASE_WEIGHT * bend / 2))
+    box = trimesh.creation.box().subdivide().subdivide()  # most edges flat, the cube's edges convex 90 degrees
+    convex = surface_graph(np.asarray(box.vertices), np.asarray(box.faces, np.int64))
+    assert np.allclose(np.unique(np.round(convex.bend, 9)), [0.0, CONVEX_SHARE * bend])
