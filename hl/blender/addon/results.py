@@ -418,17 +418,20 @@ def select_by_weight(obj, group: str, threshold: float) -> int:
         layer = bm.verts.layers.deform.active
         if layer is None:
             raise UserError(f"{obj.name} has no vertex weights")
-        count = 0
-        for v in bm.verts:
-            v.select = v[layer].get(vg.index, 0.0) >= threshold
-            count += v.select
+        for elements in (bm.faces, bm.edges, bm.verts):  # deselecting a face would deselect its vertices
+            for element in elements:
+                element.select = False
+        chosen = [v for v in bm.verts if v[layer].get(vg.index, 0.0) >= threshold]
+        for v in chosen:
+            v.select = True
         for e in bm.edges:
-            e.select = all(v.select for v in e.verts)
+            if e.verts[0].select and e.verts[1].select:
+                e.select = True
         for f in bm.faces:
-            f.select = all(v.select for v in f.verts)
-        bm.select_flush_mode()
+            if all(v.select for v in f.verts):
+                f.select = True
         bmesh.update_edit_mesh(obj.data, loop_triangles=False, destructive=False)
-        return count
+        return len(chosen)
     mesh = obj.data
     selected = [False] * len(mesh.vertices)
     for v in mesh.vertices:
