@@ -102,11 +102,17 @@ def split_options(text: str) -> list[str]:
         raise UserError(f"options: {exc} in '{text}'") from None
 
 
-def redraw(context) -> None:
+def redraw(context, viewport: bool = False) -> None:
+    """Redraw the sidebars of the 3D views (the panel), and with ``viewport`` the views themselves."""
     screen = getattr(context, "screen", None)
     for area in (screen.areas if screen else ()):
         if area.type == "VIEW_3D":
-            area.tag_redraw()
+            if viewport:
+                area.tag_redraw()
+                continue
+            for region in area.regions:
+                if region.type == "UI":
+                    region.tag_redraw()
 
 
 class Plan:
@@ -196,9 +202,14 @@ class _Command:
         return self._finish(context)
 
     def _show(self, context) -> None:
+        """Status bar and panel, when what they show changed (redrawing costs the UI time)."""
+        status = self._job.status()
+        if status == getattr(self, "_shown", None):
+            return
+        self._shown = status
         workspace = getattr(context, "workspace", None)
         if workspace is not None:
-            workspace.status_text_set(self._job.status())
+            workspace.status_text_set(status)
         redraw(context)
 
     def modal(self, context, event):
@@ -225,7 +236,7 @@ class _Command:
         workspace = getattr(context, "workspace", None)
         if workspace is not None:
             workspace.status_text_set(None)
-        redraw(context)
+        redraw(context, viewport=True)
 
     def _finish(self, context):
         job, plan = self._job, self._plan
