@@ -490,7 +490,8 @@ class HL_OT_open_run(bpy.types.Operator):
                 names = results.apply_segmentation(obj, run)
                 message = f"hl: {len(names)} parts on {obj.name}: {', '.join(names)}"
             elif kind == "stylize":
-                message = f"hl: shape key {results.apply_stylize(obj, run, run.name)} on {obj.name}"
+                key = results.apply_stylize(obj, run, results.run_region(run, "prompt"))
+                message = f"hl: shape key {key} on {obj.name}"
             elif kind == "highlight":
                 message = f"hl: {results.apply_highlight(obj, run)} on {obj.name}"
             else:

@@ -79,6 +79,7 @@ class HL_PT_highlight(bpy.types.Panel):
                 box.label(text=f"CLIP similarity {job.similarity:.3f}")
             box.operator("hl.cancel", icon="CANCEL", text="Stopping..." if job.cancels else "Stop (Esc)")
         col = layout.column()
+        col.use_property_split, col.use_property_decorate = True, False
         col.enabled = job is None
         col.prop(s, "object", text="Object")
         col.prop(s, "region")

@@ -257,11 +257,13 @@ def read_probabilities(run_dir: Path, n_vertices: int) -> array:
     return p
 
 
-def run_region(run_dir: Path) -> str:
-    """The region a highlight run looked for (its config.json), else the folder's name."""
+def run_region(run_dir: Path, key: str = "region") -> str:
+    """The region a highlight run looked for (``key`` of its config.json: a stylization's ``prompt``),
+    else the folder's name."""
     path = run_dir / "config.json"
     if path.is_file():
-        region = _read_json(path, "run configuration").get("region")
+        config = _read_json(path, "run configuration")
+        region = config.get(key) if isinstance(config, dict) else None
         if isinstance(region, str) and region.strip():
             return region.strip()
     return run_dir.name
