@@ -92,7 +92,10 @@ def main() -> None:
                     "--window-geometry", "0", "0", str(w), str(h), "--enable-event-simulate", "--python-exit-code", "1",
                     "--python", __file__, "--", str(addon), str(cow_obj()), str(run), str(out), str(work / "runs")],
                    check=True, env=env)
+    from PIL import Image
+
     for name in ("blender_panel.png", "blender_running.png", "blender_extrude.png"):
+        Image.open(out / name).convert("RGB").save(out / name, optimize=True)  # a third smaller than Blender's
         print("wrote", out / name)
 
 
