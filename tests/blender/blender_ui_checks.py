@@ -113,6 +113,8 @@ def step():
             window.event_simulate(type="ESC", value="RELEASE")
         elif job is not None and facts["cancel"]["escaped_at"] is not None:
             facts["cancel"]["status_while_stopping"] = job.status()
+            if job.cancels and "cancelled_at" not in facts["cancel"]:
+                facts["cancel"]["cancelled_at"] = job.done  # when the modal operator got the Esc
         elif job is None and facts["cancel"]["escaped_at"] is not None:
             run = Path(ball.get("hl_resumable", ""))
             record = json.loads((run / "run.json").read_text()) if (run / "run.json").is_file() else {}

@@ -142,3 +142,18 @@ def test_blender_addon_writes_the_zip_with_this_hl(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "hl: error: " in err and "a.tar: the add-on is a .zip file" in err and "--hl" in err
     assert hl_main(["blender-addon", "-o", str(out), "--hl", str(hl)]) == 0  # replaces its own output
+
+
+def test_the_subcommand_imports_nothing_heavy():
+    import subprocess
+
+    code = "import sys, hl.blender.cli; print([m for m in ('torch', 'numpy', 'trimesh') if m in sys.modules])"
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert done.stdout.strip() == "[]"  # hl --help builds its parser
+
+
+def test_the_zip_holds_every_file_of_the_addon_folder():
+    from hl.blender.cli import ADDON_FILES, addon_source
+
+    on_disk = {p.name for p in addon_source().iterdir() if p.suffix in (".py", ".toml")}
+    assert on_disk == set(ADDON_FILES)
