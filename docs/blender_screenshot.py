@@ -176,7 +176,7 @@ def blender_steps(addon, mesh, run, out: Path, runs):
         bpy.ops.screen.screenshot_area(filepath=str(out / "blender_panel.png"))
     yield 0.5
     # a run in progress (hl's tiny random CLIP: only the progress display is of interest), then Esc
-    import hl_blender.operators as operators
+    from hl_blender import operators
 
     settings.options = "--clip hl-tiny:random --iterations 60 --bank-size 16"
     with bpy.context.temp_override(window=window, area=area, region=region):

@@ -95,8 +95,8 @@ def test_a_crash_is_summed_up_in_one_line(tmp_path):
 def test_blenders_python_variables_do_not_reach_hl(monkeypatch):
     monkeypatch.setenv("PYTHONPATH", "/usr/share/blender/scripts/modules")
     monkeypatch.setenv("PYTHONHOME", "/usr")
-    job = jobs.Job([sys.executable, "-c", "import os; print(os.environ.get('PYTHONPATH'), "
-                                          "os.environ.get('PYTHONHOME'))"], "x")
+    code = "import os; print(os.environ.get('PYTHONPATH'), os.environ.get('PYTHONHOME'))"
+    job = jobs.Job([sys.executable, "-c", code], "x")
     job.wait(interval=0.01)
     assert job.stdout == ["None None"]
 

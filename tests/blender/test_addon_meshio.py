@@ -12,7 +12,6 @@ import pytest
 
 from hl.highlighted_mesh import GRAY, HIGHLIGHT, ply_bytes
 from hl.mesh import load_mesh
-
 from tests.blender.addon_modules import load
 
 meshio = load("meshio")
