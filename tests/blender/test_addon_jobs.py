@@ -60,8 +60,7 @@ def test_progress_lines_are_parsed_and_parts_counted(stand_in):
     assert (job.unit, job.done, job.total) == (2, 4, 4)
     assert job.fraction == 1.0 and job.similarity == pytest.approx(0.4)
     assert seen == sorted(seen)  # the share done never goes back when the next part starts
-    assert job.stdout == ["R: done"]
-    assert list(job.stderr) == ["hl: info: starting"]  # progress lines are not kept as output
+    assert list(job.output) == ["hl: info: starting", "R: done"]  # progress lines are not kept as output
     assert "iteration 4/4 (part 3 of 3), 100%" in job.status()
 
 
@@ -76,7 +75,17 @@ def test_cancel_sends_sigint_and_the_command_stops_after_its_iteration(stand_in)
     job.wait(interval=0.01)
     assert job.returncode == jobs.EXIT_INTERRUPTED and job.interrupted
     assert 3 <= job.done < 10_000
-    assert any(line.startswith("hl: interrupted after iteration") for line in job.stderr)
+    assert any(line.startswith("hl: interrupted after iteration") for line in job.output)
+
+
+def test_the_command_goes_on_when_nobody_reads_its_output(stand_in, tmp_path):
+    """Blender quitting (or crashing) leaves no pipe to break: the output goes to a log file."""
+    log = tmp_path / "logs" / "run.log"
+    job = jobs.Job(stand_in(1, 300, 0.0), "highlight", log=log)
+    assert job.process.wait(timeout=120) == 0  # 300 progress lines, none of them read meanwhile
+    text = log.read_text()
+    assert text.count("hl-progress ") == 301 and text.endswith("R: done\n")
+    assert job.poll() and job.done == 300 and job.log == str(log)
 
 
 def test_hls_one_line_error_is_passed_through(stand_in):
@@ -90,6 +99,7 @@ def test_a_crash_is_summed_up_in_one_line(tmp_path):
     job.wait(interval=0.01)
     message = job.error_message()
     assert "\n" not in message and "exit status 1" in message and "something broke" in message
+    assert message.endswith(f"its output is in {job.log}")
 
 
 def test_blenders_python_variables_do_not_reach_hl(monkeypatch):
@@ -98,7 +108,7 @@ def test_blenders_python_variables_do_not_reach_hl(monkeypatch):
     code = "import os; print(os.environ.get('PYTHONPATH'), os.environ.get('PYTHONHOME'))"
     job = jobs.Job([sys.executable, "-c", code], "x")
     job.wait(interval=0.01)
-    assert job.stdout == ["None None"]
+    assert list(job.output) == ["None None"]
 
 
 def test_executables_are_found_or_reported(tmp_path):

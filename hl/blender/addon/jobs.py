@@ -1,11 +1,13 @@
 """hl commands as background processes: start one, follow its progress, stop it (no bpy here).
 
 A :class:`Job` runs one command (``hl highlight``, ``hl-segment``, ``hl refine``,
-``hl stylize``) with ``--progress lines``, reads its output on two threads (so
-Blender never blocks on a pipe), and turns the ``hl-progress {json}`` lines on
-stderr into ``done``/``total``/``similarity``. :meth:`Job.cancel` sends SIGINT
-to the command's process group, which makes hl finish the current iteration,
-write a checkpoint and exit with status 130.
+``hl stylize``) with ``--progress lines``, its output going to a log file that
+:meth:`Job.poll` reads on from where it stopped (no pipe: Blender never waits
+on one, and a command outlives a Blender that quits or crashes without a broken
+pipe), and turns the ``hl-progress {json}`` lines into
+``done``/``total``/``similarity``. :meth:`Job.cancel` sends SIGINT to the
+command's process group, which makes hl finish the current iteration, write a
+checkpoint and exit with status 130.
 """
 
 from __future__ import annotations
@@ -13,13 +15,12 @@ from __future__ import annotations
 import collections
 import json
 import os
-import queue
 import re
 import shutil
 import signal
 import subprocess
 import sys
-import threading
+import tempfile
 import time
 
 PROGRESS_PREFIX = "hl-progress "
@@ -81,8 +82,8 @@ class Job:
     units : int
         Optimisations the command runs one after the other (hl-segment: one per
         region); the progress counts them all.
-    cwd : str, optional
-        Working folder of the command.
+    log : path, optional
+        Where the command's output (stdout and stderr) goes; default: a new temporary file.
 
     Attributes
     ----------
@@ -90,11 +91,13 @@ class Job:
         Iterations done and planned of the current optimisation (``unit`` of ``units``).
     similarity, loss, elapsed : float or None
         From the last progress line.
+    output : deque of str
+        The command's last 400 lines other than progress lines.
     cancels : int
         How many times :meth:`cancel` sent a signal.
     """
 
-    def __init__(self, argv: list[str], label: str, units: int = 1, cwd: str | None = None):
+    def __init__(self, argv: list[str], label: str, units: int = 1, log=None):
         self.argv, self.label, self.units = [str(a) for a in argv], label, max(1, units)
         env = {k: v for k, v in os.environ.items() if k not in _DROPPED_ENV}
         env["PYTHONUNBUFFERED"] = "1"
@@ -104,46 +107,46 @@ class Job:
         else:
             options["start_new_session"] = True  # its own process group: cancel() reaches every child
         try:
-            self.process = subprocess.Popen(self.argv, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
-                                            stderr=subprocess.PIPE, env=env, cwd=cwd, text=True,
-                                            encoding="utf-8", errors="replace", bufsize=1, **options)
+            if log is None:
+                handle, log = tempfile.mkstemp(prefix="hl-", suffix=".log")
+                os.close(handle)
+            self.log = os.path.abspath(log)
+            os.makedirs(os.path.dirname(self.log), exist_ok=True)
+            with open(self.log, "wb") as sink:
+                self.process = subprocess.Popen(self.argv, stdin=subprocess.DEVNULL, stdout=sink,
+                                                stderr=subprocess.STDOUT, env=env, **options)
+            self._reader = open(self.log, "rb")  # noqa: SIM115 (read on as the command writes; closed at its end)
         except OSError as exc:
             raise UserError(f"cannot start {self.argv[0]}: {exc.strerror or exc}") from None
-        self.queue: queue.Queue = queue.Queue()
-        self.stdout: list[str] = []
-        self.stderr: collections.deque = collections.deque(maxlen=400)
+        self._pending = b""
+        self.output: collections.deque = collections.deque(maxlen=400)
         self.done = self.total = self.unit = 0
         self.similarity = self.loss = self.elapsed = None
         self.cancels = 0
-        self.cancel_requested = False
         self.started = time.monotonic()
         self._seen_progress = False
-        self._readers = [threading.Thread(target=self._read, args=(stream, name), daemon=True)
-                         for stream, name in ((self.process.stdout, "stdout"), (self.process.stderr, "stderr"))]
-        for reader in self._readers:
-            reader.start()
-
-    def _read(self, stream, name: str) -> None:
-        for line in stream:
-            self.queue.put((name, line.rstrip("\r\n")))
-        stream.close()
+        self._finished = False
 
     def poll(self) -> bool:
         """Take in the output so far; True once the command exited and all its output is read."""
-        while True:
-            try:
-                name, line = self.queue.get_nowait()
-            except queue.Empty:
-                break
-            self._take(name, line)
-        finished = self.process.poll() is not None and not any(r.is_alive() for r in self._readers)
-        if finished:
-            while not self.queue.empty():
-                self._take(*self.queue.get_nowait())
-        return finished
+        if self._finished:
+            return True
+        exited = self.process.poll() is not None  # before reading, so that nothing written after is missed
+        self._pending += self._reader.read()
+        *lines, self._pending = self._pending.split(b"\n")
+        if exited:
+            lines.append(self._pending)
+            self._pending = b""
+            self._reader.close()
+            self._finished = True
+        for line in lines:
+            text = line.decode("utf-8", errors="replace").rstrip("\r")
+            if text:
+                self._take(text)
+        return self._finished
 
-    def _take(self, name: str, line: str) -> None:
-        if name == "stderr" and line.startswith(PROGRESS_PREFIX):
+    def _take(self, line: str) -> None:
+        if line.startswith(PROGRESS_PREFIX):
             try:
                 record = json.loads(line[len(PROGRESS_PREFIX):])
                 done, total = int(record["done"]), int(record["total"])
@@ -156,8 +159,8 @@ class Job:
             self.loss, self.similarity = record.get("loss"), record.get("similarity")
             self.elapsed = record.get("elapsed")
             return
-        (self.stdout if name == "stdout" else self.stderr).append(line)
-        print(line, file=sys.stdout if name == "stdout" else sys.stderr, flush=True)  # Blender's console
+        self.output.append(line)
+        print(line, flush=True)  # hl's warnings and summary, in Blender's console
 
     @property
     def fraction(self) -> float:
@@ -215,9 +218,9 @@ class Job:
 
     def error_message(self) -> str:
         """hl's own one-line error, else the last thing it printed, as one line."""
-        for line in reversed(self.stderr):
+        for line in reversed(self.output):
             if ERROR_LINE.match(line):
                 return line.strip()
-        last = next((line.strip() for line in reversed(self.stderr) if line.strip()), "")
+        last = next((line.strip() for line in reversed(self.output) if line.strip()), "")
         return f"{os.path.basename(self.argv[0])} failed (exit status {self.returncode})" + \
-            (f": {last[:300]}" if last else "") + "; its output is in Blender's console"
+            (f": {last[:300]}" if last else "") + f"; its output is in {self.log}"

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import atexit
 import shlex
+import time
 from pathlib import Path
 
 import bpy
@@ -168,7 +169,8 @@ class _Command:
         try:
             obj = target_object(context, self.target)
             self._plan = self.plan(context, obj)
-            self._job = Job(self._plan.argv, self._plan.label, self._plan.units)
+            log = runs_root(context) / "logs" / f"{self._plan.result.name}-{time.strftime('%Y%m%d-%H%M%S')}.log"
+            self._job = Job(self._plan.argv, self._plan.label, self._plan.units, log=log)
         except UserError as exc:
             self.report({"ERROR"}, str(exc))
             return {"CANCELLED"}
