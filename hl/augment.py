@@ -37,8 +37,11 @@ def random_perspective(images: torch.Tensor, config: AugmentConfig, generator: t
     grid = perspective_grid(corners, w, h, images.device, images.dtype)
     if len(picked) == b:
         return warp(images, grid, fill)
-    chosen = torch.tensor(picked, device=images.device)
-    return images.index_copy(0, chosen, warp(images.index_select(0, chosen), grid, fill))
+    # warp the picked images only and put the batch back together in order: a stack forward, an unbind back
+    # (index_select + index_copy made four full-batch passes, two each way)
+    kept, chosen = images.unbind(0), set(picked)
+    warped = iter(warp(torch.stack([kept[i] for i in picked]), grid, fill).unbind(0))
+    return torch.stack([next(warped) if i in chosen else kept[i] for i in range(b)])
 
 
 def random_corners(w: int, h: int, distortion: float, generator: torch.Generator) -> list[list[int]]:
@@ -98,7 +101,8 @@ def warp(images: torch.Tensor, grid: torch.Tensor, fill: float = 1.0) -> torch.T
 
     with torch.no_grad():
         inside = sample(images.new_ones(1, 1, *images.shape[2:]).expand(len(images), 1, -1, -1))
-    return sample(images) * inside + (1.0 - inside) * fill
+        outside = (1.0 - inside) * fill
+    return torch.addcmul(outside, sample(images), inside)  # one pass: sampled * inside + outside
 
 
 def augment_batch(images: torch.Tensor, config: AugmentConfig, generator: torch.Generator) -> torch.Tensor:

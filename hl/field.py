@@ -41,9 +41,10 @@ class FieldMLP(nn.Module):
 
     def __init__(self, width: int = 256, depth: int = 4):
         super().__init__()
-        layers: list[nn.Module] = [nn.Linear(3, width), nn.ReLU(), nn.LayerNorm(width)]
+        # ReLU in place: its input (a Linear's output) is needed by nothing else, so no extra (N, width) buffer
+        layers: list[nn.Module] = [nn.Linear(3, width), nn.ReLU(inplace=True), nn.LayerNorm(width)]
         for _ in range(depth):
-            layers += [nn.Linear(width, width), nn.ReLU(), nn.LayerNorm(width)]
+            layers += [nn.Linear(width, width), nn.ReLU(inplace=True), nn.LayerNorm(width)]
         layers.append(nn.Linear(width, 2))
         self.net = nn.Sequential(*layers)
         self.width, self.depth = width, depth

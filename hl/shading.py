@@ -28,21 +28,26 @@ class Shader:
     def compose(self, pixel_p: list[torch.Tensor], views: list[View]) -> torch.Tensor:
         """Images (B, 3, R, R) in [0, 1], of ``pixel_p[b].dtype``, from per-view pixel probabilities (k_b,).
 
-        All views' covered pixels are coloured together and scattered into
-        three white (B R R,) colour planes, one index for all channels (one
-        gather in the backward pass, not one per view and channel).
+        All views' covered pixels are coloured together and scattered, with one
+        index, straight into a white (B, 3, R, R) batch (one gather in the
+        backward pass, not one per view and channel, and no transposing copy).
         """
         p = torch.cat(pixel_p)
         dtype, b, n = p.dtype, len(views), self.size * self.size
         shade = torch.cat([v.shade for v in views]).to(dtype)
         base, highlight = self.base.to(dtype), self.highlight.to(dtype)
         color = shade * (base[:, None] + p * (highlight - base)[:, None])  # (3, K)
-        where = torch.cat([v.pixels.long() + i * n for i, v in enumerate(views)])  # (K,) into the B n pixels
-        planes = self.background.to(dtype)[:, None].expand(3, b * n).contiguous().index_copy_(1, where, color)
-        batch = planes.view(3, b, self.size, self.size).transpose(0, 1).contiguous()
+        # pixel j of view i, channel c sits at (i * 3 + c) * n + j of the flat batch
+        where = torch.cat([v.pixels.long() + 3 * i * n for i, v in enumerate(views)])  # (K,), channel 0
+        where = where + self._channel_offsets(n, where.device)  # (3, K)
+        batch = self.background.to(dtype)[None, :, None].expand(b, 3, n).contiguous()
+        batch = batch.view(-1).index_copy_(0, where.view(-1), color.view(-1)).view(b, 3, self.size, self.size)
         if self.render.supersample > 1:
             batch = nnf.avg_pool2d(batch, self.render.supersample)
         return batch
+
+    def _channel_offsets(self, n: int, device: torch.device) -> torch.Tensor:
+        return (torch.arange(3, device=device) * n)[:, None]
 
 
 def anchor_values_to_pixels(views: list[View], values: torch.Tensor, union: torch.Tensor,

@@ -24,3 +24,38 @@ def sphere():
 
     m = trimesh.creation.icosphere(subdivisions=3)
     return np.asarray(m.vertices, dtype=np.float64), np.asarray(m.faces, dtype=np.int64)
+
+
+# -- the device the device-parametrised tests run on ---------------------------------------------
+
+def pytest_addoption(parser):
+    parser.addoption("--device", default=None,
+                     help="torch device of the tests that take the `device` fixture (default: $HL_TEST_DEVICE, "
+                          "else cpu); e.g. --device cuda on a machine with a GPU")
+
+
+def _test_device_name(config) -> str:
+    import os
+
+    return config.getoption("--device") or os.environ.get("HL_TEST_DEVICE") or "cpu"
+
+
+def pytest_collection_modifyitems(config, items):
+    """Mark every test that takes the ``device`` fixture, so ``-m device`` selects them (benchmarks/gpu_check.sh)."""
+    for item in items:
+        if "device" in getattr(item, "fixturenames", ()):
+            item.add_marker(pytest.mark.device)
+
+
+@pytest.fixture(scope="session")
+def device(pytestconfig):
+    """The torch device under test: ``--device`` / ``$HL_TEST_DEVICE`` (cpu by default); skips only where CUDA is absent."""
+    import torch
+
+    name = _test_device_name(pytestconfig)
+    dev = torch.device(name)
+    if dev.type == "cuda" and not torch.cuda.is_available():
+        pytest.skip(f"--device {name}: CUDA is absent on this machine")
+    if dev.type not in ("cpu", "cuda"):
+        raise pytest.UsageError(f"--device {name}: only cpu and cuda are supported")
+    return dev

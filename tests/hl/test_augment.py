@@ -27,13 +27,14 @@ def torchvision_random_perspective(images, config, generator, fill=1.0):
 
 
 @pytest.mark.parametrize("fill", [1.0, 0.25])
-def test_batched_warp_equals_torchvision_perspective_including_fill(fill):
+def test_batched_warp_equals_torchvision_perspective_including_fill(fill, device):
     torch.manual_seed(0)
     w, h = 48, 40  # not square: x and y scales must not be swapped
-    images = torch.rand(4, 3, h, w)
+    images = torch.rand(4, 3, h, w).to(device)
     generator = torch.Generator().manual_seed(3)
     corners = [random_corners(w, h, 0.5, generator) for _ in range(len(images))]
     ours = warp(images, perspective_grid(corners, w, h, images.device), fill)
+    assert ours.device == images.device
     theirs = torch.stack([perspective(im, corners_of(w, h), c, InterpolationMode.BILINEAR, fill=[fill] * 3)
                           for im, c in zip(images, corners)])
     assert torch.allclose(ours, theirs, atol=1e-5)
@@ -42,11 +43,11 @@ def test_batched_warp_equals_torchvision_perspective_including_fill(fill):
     assert (ours - images).abs().mean() > 0.1
 
 
-def test_batched_warp_gradient_equals_torchvision():
+def test_batched_warp_gradient_equals_torchvision(device):
     torch.manual_seed(1)
     w = h = 32
-    images = torch.rand(3, 3, h, w)
-    weights = torch.randn(3, 3, h, w)
+    images = torch.rand(3, 3, h, w).to(device)
+    weights = torch.randn(3, 3, h, w).to(device)
     corners = [random_corners(w, h, 0.5, torch.Generator().manual_seed(s)) for s in range(3)]
     x = images.clone().requires_grad_(True)
     (warp(x, perspective_grid(corners, w, h, x.device)) * weights).sum().backward()
@@ -57,9 +58,9 @@ def test_batched_warp_gradient_equals_torchvision():
     assert torch.allclose(x.grad, y.grad, atol=1e-5)
 
 
-def test_random_perspective_matches_per_image_torchvision_with_the_same_generator():
+def test_random_perspective_matches_per_image_torchvision_with_the_same_generator(device):
     torch.manual_seed(2)
-    images = torch.rand(12, 3, 36, 36)
+    images = torch.rand(12, 3, 36, 36).to(device)  # the draws come from a CPU generator whatever the device
     config = AugmentConfig()
     ours = random_perspective(images, config, torch.Generator().manual_seed(7))
     theirs = torchvision_random_perspective(images, config, torch.Generator().manual_seed(7))
@@ -87,8 +88,8 @@ def test_corner_jitter_covers_the_paper_range():
     assert inward.min() == 0 and inward.max() == limit
 
 
-def test_augment_batch_is_copy_major_and_repeatable():
-    images = torch.rand(2, 3, 20, 20)
+def test_augment_batch_is_copy_major_and_repeatable(device):
+    images = torch.rand(2, 3, 20, 20).to(device)
     config = AugmentConfig(n_augments=3, probability=1.0)
     a = augment_batch(images, config, torch.Generator().manual_seed(5))
     b = augment_batch(images, config, torch.Generator().manual_seed(5))
