@@ -38,9 +38,12 @@ sys.path.insert(0, str(Path(__file__).parent))
 
 from common import bumpy_sphere, paired_times, print_table  # noqa: E402
 
+#: Untimed pairs before the timed ones (``--warmup``).
+WARMUP = 2
+
 
 def measure(n_faces: int, clip_spec: str, repeats: int, device: str, budget, precisions: list[str],
-            bank_size: int | None = None) -> list[dict]:
+            bank_size: int | None = None, warmup: int = WARMUP) -> list[dict]:
     """One row per precision; all of them share one setup (mesh, CLIP, view bank) in this process."""
     import torch
 
@@ -66,7 +69,7 @@ def measure(n_faces: int, clip_spec: str, repeats: int, device: str, budget, pre
         h.config.precision = h.guidance.clip.precision = precision  # the ClipModel computes in this one now
         if h.device.type == "cuda":
             torch.cuda.reset_peak_memory_stats()
-        rows.append(measure_precision(h, config, budget, repeats))
+        rows.append(measure_precision(h, config, budget, repeats, warmup))
         rows[-1].update({"setup: load+raster bank (s)": t_init + t_bank, "primary view (s)": t_primary})
         rows[-1]["primary / 2500 its"] = t_primary / (2500 * rows[-1]["iteration (s)"])
         rows[-1]["2500 its: result (min)"] = (t_init + t_bank + t_primary + 2500 * rows[-1]["iteration (s)"]) / 60
@@ -76,7 +79,7 @@ def measure(n_faces: int, clip_spec: str, repeats: int, device: str, budget, pre
     return rows
 
 
-def measure_precision(h, config, budget, repeats) -> dict:
+def measure_precision(h, config, budget, repeats, warmup) -> dict:
     import torch
 
     from hl.augment import augment_batch, to_clip_input
@@ -135,7 +138,7 @@ def measure_precision(h, config, budget, repeats) -> dict:
 
     # interleave the two so both see the same machine load; ratio = median of paired ratios
     with deterministic(dev):  # as in hl.loop.optimise
-        t_clip, t_iter = paired_times(bare_clip, iteration, repeats, sync=sync)
+        t_clip, t_iter = paired_times(bare_clip, iteration, repeats, warmup=warmup, sync=sync)
         for _ in range(repeats):
             instrumented()
     row = {"faces": h.mesh.n_faces, "precision": h.config.precision, "vertices": h.mesh.n_vertices,
@@ -165,6 +168,7 @@ def main():
                         help="measure every precision of a size in one process on one setup (faster; peak RSS is "
                              "then the process's so far, peak CUDA memory stays per row)")
     parser.add_argument("--json", type=Path, default=None, help="also write the rows to this file (a JSON list)")
+    parser.add_argument("--warmup", type=int, default=WARMUP, help="untimed pairs before the timed ones (default 2)")
     parser.add_argument("--one", type=int, help=argparse.SUPPRESS)  # internal: measure one size, print JSON
     args = parser.parse_args()
     budget = None if args.field_budget == "exact" else int(args.field_budget)
@@ -172,7 +176,8 @@ def main():
         import logging
 
         logging.getLogger("hl").setLevel(logging.ERROR)
-        for row in measure(args.one, args.clip, args.repeats, args.device, budget, args.precisions, args.bank_size):
+        for row in measure(args.one, args.clip, args.repeats, args.device, budget, args.precisions, args.bank_size,
+                           args.warmup):
             print("RESULT " + json.dumps(row))
         return
     import torch
@@ -182,7 +187,7 @@ def main():
 
     precisions = list(dict.fromkeys(resolve_precision(p, resolve_device(args.device))[0] for p in args.precisions))
     rows = []
-    bank = [] if args.bank_size is None else ["--bank-size", str(args.bank_size)]
+    bank = ([] if args.bank_size is None else ["--bank-size", str(args.bank_size)]) + ["--warmup", str(args.warmup)]
     groups = [precisions] if args.one_process else [[p] for p in precisions]
     for size in args.sizes:
         for group in groups:

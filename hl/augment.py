@@ -101,8 +101,7 @@ def warp(images: torch.Tensor, grid: torch.Tensor, fill: float = 1.0) -> torch.T
 
     with torch.no_grad():
         inside = sample(images.new_ones(1, 1, *images.shape[2:]).expand(len(images), 1, -1, -1))
-        outside = (1.0 - inside) * fill
-    return torch.addcmul(outside, sample(images), inside)  # one pass: sampled * inside + outside
+    return sample(images) * inside + (1.0 - inside) * fill
 
 
 def augment_batch(images: torch.Tensor, config: AugmentConfig, generator: torch.Generator) -> torch.Tensor:
