@@ -60,7 +60,8 @@ def child(args) -> dict:
                 result = hl.highlight((V, F), config=config, progress=False)
             warned |= {str(w.message).split(".")[0][:90] for w in caught if "determinis" in str(w.message)}
             runs.append(result.probabilities)
-            seconds += [r["seconds"] for r in result.history[1:]]  # the first iteration warms up
+            times = [r["seconds"] for r in result.history]
+            seconds += times[1:] or times  # the first iteration warms up
     except RuntimeError as exc:
         first = str(exc).strip().splitlines()[0]
         return {"mode": args.mode, "bit-identical": "raises", "max |Δp|": "-", "s/it": "-",

@@ -250,7 +250,7 @@ def steps(s: Setting, out: Path, dry: bool) -> list:
         Step(f"peak memory at {s.sizes[-1]} faces (default bank)", peak, 100, summarise_peak),
         Step("determinism (same seed; deterministic kernels)",
              [PY, HERE / "bench_determinism.py", "--device", s.device, "--clip", s.small_clip, "--iterations",
-              s.iterations, "--faces", 5000 if not dry else 1000, "--bank-size", s.bank, "--json",
+              max(2, s.iterations), "--faces", 5000 if not dry else 1000, "--bank-size", s.bank, "--json",
               out / "determinism.json"], 100, summarise_determinism),
         Step("hl-segment on the device", [*internal, "segment"], 60, summarise_cli("SEGMENT")),
         Step("hl batch on the device (local workers; Ray --gpus-per-job)", [*internal, "batch"], 90,

@@ -1,0 +1,109 @@
+"""Where an iteration's time goes besides CLIP: each part, forward + backward, in CPU time.
+
+Each part of :meth:`hl.Highlighter.step` is run alone, forward and backward, on one draw of views.
+The part is timed in CPU time of the calling thread (``time.thread_time``) with 1 torch thread,
+inside the loop's deterministic context. CPU time hardly moves when other jobs share the
+machine, which wall time does. The CLIP is the tiny random one, so the whole step is
+mostly overhead. The table ends with the sum of the parts and the measured overhead
+(step - bare CLIP), so a remainder shows what no part explains.
+
+    python benchmarks/bench_overhead.py                      # 50k faces
+    python benchmarks/bench_overhead.py --faces 5000 1000000 --repeats 20
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).parent))
+
+from common import bumpy_sphere, print_table  # noqa: E402
+
+
+def parts(n_faces: int, repeats: int, clip_spec: str) -> dict:
+    import torch
+
+    import hl
+    from hl.augment import augment_batch, to_clip_input
+    from hl.loop import deterministic
+    from hl.shading import anchor_values_to_pixels
+
+    torch.set_num_threads(1)
+    V, F = bumpy_sphere(n_faces)
+    config = hl.preset("paper", object="sphere", region="bump", clip=clip_spec, device="cpu", precision="fp32")
+    config.views.primary_view, config.views.bank_size, config.threads = (0.0, 0.0), 16, 1
+    h = hl.Highlighter((V, F), config, progress=False)
+    h.build_bank()
+    mlp, optimizer, generator = h.new_state()
+    clip, text = h.guidance.clip, h.guidance.text
+    views = h.bank.draw(generator)
+    union = torch.unique(torch.cat([v.anchors for v in views]))
+    points, n = h.anchor_points[union], len(h.anchor_points)
+    values = mlp(points).detach().requires_grad_(True)
+    pixel_p = [p.detach().requires_grad_(True) for p in anchor_values_to_pixels(views, values, union, n)]
+    images = h.shader.compose(pixel_p, views).detach().requires_grad_(True)
+    clip_in = to_clip_input(images, clip.image_size, clip.mean, clip.std).detach()
+    for p in mlp.parameters():
+        p.grad = torch.zeros_like(p)
+
+    def bare_clip():
+        x = clip_in.clone().requires_grad_(True)
+        emb = clip.encode_images(x).mean(0)
+        (-(emb / emb.norm()) @ text).backward()
+
+    work = {
+        "field MLP": lambda: mlp(points).sum().backward(),
+        "anchor gather": lambda: torch.cat(anchor_values_to_pixels(views, values, union, n)).sum().backward(),
+        "shading + scatter": lambda: h.shader.compose(pixel_p, views).sum().backward(),
+        "random perspective": lambda: augment_batch(images, config.augment,
+                                                    torch.Generator().manual_seed(0)).sum().backward(),
+        "normalisation": lambda: to_clip_input(images, clip.image_size, clip.mean, clip.std).sum().backward(),
+        "Adam": optimizer.step,
+        "draw views + union": lambda: torch.unique(torch.cat([v.anchors for v in h.bank.draw(generator)])),
+    }
+
+    def cpu_ms(fn):
+        for _ in range(2):
+            fn()
+        times = []
+        for _ in range(repeats):
+            start = time.thread_time()
+            fn()
+            times.append(time.thread_time() - start)
+        return 1000 * statistics.median(times)
+
+    with deterministic(h.device):
+        row = {"faces": h.mesh.n_faces, "field pts": len(union), "pixels": sum(len(v.pixels) for v in views)}
+        row.update({f"{k} (ms)": cpu_ms(fn) for k, fn in work.items()})
+        row["sum of parts (ms)"] = sum(row[f"{k} (ms)"] for k in work)
+        pairs = []
+        for _ in range(repeats):
+            start = time.thread_time()
+            bare_clip()
+            middle = time.thread_time()
+            h.step(mlp, optimizer, generator)
+            pairs.append((middle - start, time.thread_time() - middle))
+        row["overhead: step - bare CLIP (ms)"] = 1000 * statistics.median(s - c for c, s in pairs)
+    return row
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--faces", type=int, nargs="+", default=[50_000])
+    parser.add_argument("--repeats", type=int, default=10)
+    parser.add_argument("--clip", default="hl-tiny:random")
+    args = parser.parse_args()
+    import logging
+
+    logging.getLogger("hl").setLevel(logging.ERROR)
+    rows = [parts(n, args.repeats, args.clip) for n in args.faces]
+    print_table(rows, f"CPU time per part of an iteration, forward + backward (1 torch thread, {args.clip}, "
+                      f"medians of {args.repeats})")
+
+
+if __name__ == "__main__":
+    main()
