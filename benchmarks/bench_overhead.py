@@ -9,6 +9,7 @@ mostly overhead. The table ends with the sum of the parts and the measured overh
 
     python benchmarks/bench_overhead.py                      # 50k faces
     python benchmarks/bench_overhead.py --faces 5000 1000000 --repeats 20
+    PYTHONPATH=/path/to/other/checkout python benchmarks/bench_overhead.py   # the same against another commit
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ sys.path.insert(0, str(Path(__file__).parent))
 from common import bumpy_sphere, print_table  # noqa: E402
 
 
-def parts(n_faces: int, repeats: int, clip_spec: str) -> dict:
+def parts(n_faces: int, repeats: int, clip_spec: str, precision: str = "fp32") -> dict:
     import torch
 
     import hl
@@ -34,7 +35,8 @@ def parts(n_faces: int, repeats: int, clip_spec: str) -> dict:
 
     torch.set_num_threads(1)
     V, F = bumpy_sphere(n_faces)
-    config = hl.preset("paper", object="sphere", region="bump", clip=clip_spec, device="cpu", precision="fp32")
+    config = hl.preset("paper", object="sphere", region="bump", clip=clip_spec, device="cpu",
+                       precision=precision)
     config.views.primary_view, config.views.bank_size, config.threads = (0.0, 0.0), 16, 1
     h = hl.Highlighter((V, F), config, progress=False)
     h.build_bank()
@@ -77,7 +79,7 @@ def parts(n_faces: int, repeats: int, clip_spec: str) -> dict:
         return 1000 * statistics.median(times)
 
     with deterministic(h.device):
-        row = {"faces": h.mesh.n_faces, "field pts": len(union), "pixels": sum(len(v.pixels) for v in views)}
+        row = {"faces": h.mesh.n_faces, "CLIP precision": precision, "field pts": len(union), "pixels": sum(len(v.pixels) for v in views)}
         row.update({f"{k} (ms)": cpu_ms(fn) for k, fn in work.items()})
         row["sum of parts (ms)"] = sum(row[f"{k} (ms)"] for k in work)
         pairs = []
@@ -96,11 +98,12 @@ def main():
     parser.add_argument("--faces", type=int, nargs="+", default=[50_000])
     parser.add_argument("--repeats", type=int, default=10)
     parser.add_argument("--clip", default="hl-tiny:random")
+    parser.add_argument("--precision", default="fp32", choices=["fp32", "bf16", "fp16"], help="CLIP's precision")
     args = parser.parse_args()
     import logging
 
     logging.getLogger("hl").setLevel(logging.ERROR)
-    rows = [parts(n, args.repeats, args.clip) for n in args.faces]
+    rows = [parts(n, args.repeats, args.clip, args.precision) for n in args.faces]
     print_table(rows, f"CPU time per part of an iteration, forward + backward (1 torch thread, {args.clip}, "
                       f"medians of {args.repeats})")
 
