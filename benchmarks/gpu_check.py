@@ -50,14 +50,13 @@ class Setting:
     repeats: int
     iterations: int
     bank: int
-    peak_bank: int | None
     warmup: int
     slack: float
     """Multiplies every step's timeout (a CPU doing the dry run may be slow and shared)."""
 
 
-REAL = Setting("cuda", "ViT-B-32:random", "ViT-L-14:random", [5000, 1000000], 5, 20, 32, None, 2, 1.0)
-DRY = Setting("cpu", "hl-tiny:random", "hl-tiny:random", [1000], 1, 1, 4, 4, 0, 3.0)
+REAL = Setting("cuda", "ViT-B-32:random", "ViT-L-14:random", [5000, 1000000], 5, 20, 32, 2, 1.0)
+DRY = Setting("cpu", "hl-tiny:random", "hl-tiny:random", [1000], 1, 1, 4, 0, 3.0)
 
 
 def run_step(step: Step, out: Path, budget_left: float) -> dict:
@@ -230,15 +229,17 @@ def steps(s: Setting, out: Path, dry: bool) -> list:
     device_args = [] if dry else ["--device", s.device]
     # dry run: two quick device-marked tests (the option, the marker and the fixture work); real: all of them
     pytest_select = ["-k", "augment_batch_is_copy_major or batched_warp_gradient"] if dry else []
+    pytest_paths = ["tests/hl/test_augment.py"] if dry else ["tests/hl"]  # dry: collect one module, not all
     peak = [PY, HERE / "bench_highlight.py", "--device", s.device, "--precisions", "auto", "--repeats", s.repeats,
             "--warmup", s.warmup, "--sizes", s.sizes[-1], "--json", out / "bench_peak.json"]
-    if s.peak_bank:
-        peak += ["--bank-size", s.peak_bank]
+    if dry:  # the same bench_highlight run as the first bench step at toy size: read its rows, not run it again
+        peak = [PY, "-c", "import shutil, sys; shutil.copy(sys.argv[1], sys.argv[2])", out / "bench_small.json",
+                out / "bench_peak.json"]
     internal = [PY, HERE / "gpu_check.py", "--out", out, *(["--dry-run"] if dry else []), "--step"]
     return [
         Step("environment", [PY, "-c", ENV_PROBE], 60, summarise_env),
         Step("pytest -m device (CUDA)", [PY, "-m", "pytest", "-q", "-m", "device", "-p", "no:cacheprovider",
-                                         *device_args, *pytest_select, "tests/hl"], 150, summarise_pytest,
+                                         *device_args, *pytest_select, *pytest_paths], 150, summarise_pytest,
              env={"HL_TEST_DEVICE": s.device}),
         Step(f"bench_highlight {s.small_clip} fp32/bf16/fp16", [*bench, "--clip", s.small_clip,
                                                                 "--json", out / "bench_small.json"],
