@@ -38,6 +38,9 @@ _EXPORTS = {
     "load_probabilities": "hl.probabilities",
     "render_grid": "hl.render",
     "refine": "hl.refine",
+    "example_mesh": "hl.example_meshes",
+    "show": "hl.viewer.notebook",
+    "threshold_slider": "hl.viewer.notebook",
 }
 
 __all__ = sorted(_EXPORTS)

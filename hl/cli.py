@@ -12,16 +12,9 @@ PROG = "hl"
 
 def _example_mesh(name: str) -> Path:
     """A mesh shipped with the pymeshlab wheel (cow, bunny, airplane, ...)."""
-    from .errors import InputError
+    from .example_meshes import example_mesh
 
-    import pymeshlab
-
-    folder = Path(pymeshlab.__file__).parent / "tests" / "sample_meshes"
-    path = folder / f"{name}.obj"
-    if not path.is_file():
-        known = sorted(p.stem for p in folder.glob("*.obj"))
-        raise InputError(f"--example {name}: no such sample mesh (have: {', '.join(known)})")
-    return path
+    return example_mesh(name, what=f"--example {name}")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -100,6 +100,12 @@ class HighlightedMesh:
         """Write the mesh (format from the extension) and its sidecars; return the paths written."""
         return save_highlighted(self, path)
 
+    def show(self, **options) -> None:
+        """Display it in a notebook: :func:`hl.show` (3D view and picture; same options)."""
+        from .viewer.notebook import show
+
+        show(self, **options)
+
     @classmethod
     def load(cls, path: str | os.PathLike, probabilities: str | os.PathLike | None = None) -> "HighlightedMesh":
         """Read a mesh and the region riding with it (see module docstring)."""

@@ -73,6 +73,12 @@ class Highlight:
         """(n,) bool, ``p >= config.threshold``."""
         return self.mesh.p >= self.config.threshold
 
+    def show(self, **options) -> None:
+        """Display the highlight in a notebook: :func:`hl.show` (3D view and picture; same options)."""
+        from .viewer.notebook import show
+
+        show(self, **options)
+
 
 def _as_mesh(mesh) -> Mesh:
     if isinstance(mesh, Mesh):

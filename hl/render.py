@@ -96,14 +96,29 @@ def save_png(path: str | os.PathLike, image: np.ndarray) -> Path:
     return path
 
 
-def save_figure(path: str | os.PathLike, figure) -> Path:
-    """Save a matplotlib figure as PNG atomically and close it."""
-    import matplotlib.pyplot as plt
+def new_figure(figsize: tuple[float, float], dpi: int = 100):
+    """A matplotlib ``Figure`` drawn by Agg outside pyplot.
 
+    No GUI window, nothing to close, and matplotlib's global backend is left alone, so
+    a notebook keeps showing its own plots inline after hl wrote its pictures.
+    """
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    figure = Figure(figsize=figsize, dpi=dpi)
+    FigureCanvasAgg(figure)
+    return figure
+
+
+def save_figure(path: str | os.PathLike, figure) -> Path:
+    """Save a matplotlib figure as PNG atomically (and close it if pyplot made it)."""
     path = Path(path)
     with atomic_path(path) as tmp:
         figure.savefig(tmp, format="png", dpi=100, bbox_inches="tight")
-    plt.close(figure)
+    if getattr(figure.canvas, "manager", None) is not None:  # a pyplot figure
+        import matplotlib.pyplot as plt
+
+        plt.close(figure)
     return path
 
 

@@ -37,7 +37,7 @@ from .highlighted_mesh import (GRAY, HIGHLIGHT, HighlightedMesh, highlight_color
                                PLY_PROPERTY)
 from .mesh import load_mesh
 from .probabilities import load_probabilities, save_probabilities
-from .render import render_views, save_figure, tile
+from .render import new_figure, render_views, save_figure, tile
 
 RUN_FILES = ("probabilities.npy", "highlight.ply", "field.safetensors", "field.json", "config.json", "run.json")
 #: Every file a run writes (relative to the run directory); ``--overwrite`` removes exactly these.
@@ -196,18 +196,13 @@ def final_caption(result, guidance: str) -> str:
 
 
 def _write_figures(run_dir: Path, result, highlighter) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     V, F = result.mesh.V, result.mesh.F
     azim, elev = result.config.views.primary_view or (0.0, 0.0)
     views = np.array([[azim + k * math.pi / 3, elev + math.radians(15)] for k in range(6)])
     images = render_views(V, F, highlight_colors(result.mesh.p, result.config.threshold), views=views,
                           resolution=320, rasterizer=highlighter.rasterizer)
     grid = tile(images, 3)
-    fig = plt.figure(figsize=(grid.shape[1] / 100, grid.shape[0] / 100))  # one image pixel per figure pixel
+    fig = new_figure((grid.shape[1] / 100, grid.shape[0] / 100))  # one image pixel per figure pixel
     ax = fig.add_axes((0, 0, 1, 1))
     ax.imshow(grid)
     ax.axis("off")
@@ -215,7 +210,8 @@ def _write_figures(run_dir: Path, result, highlighter) -> None:
     save_figure(run_dir / "renders" / "final.png", fig)
 
     snapshots = result.snapshots[-7:] if len(result.snapshots) > 7 else result.snapshots
-    fig, axes = plt.subplots(1, len(snapshots), figsize=(2.6 * len(snapshots), 2.9), squeeze=False)
+    fig = new_figure((2.6 * len(snapshots), 2.9))
+    axes = fig.subplots(1, len(snapshots), squeeze=False)
     for ax, (iteration, p) in zip(axes[0], snapshots):
         image = render_views(V, F, _blend(p), views=[(azim, elev)], resolution=256,
                              rasterizer=highlighter.rasterizer)[0]
@@ -228,7 +224,8 @@ def _write_figures(run_dir: Path, result, highlighter) -> None:
 
     clip = highlighter.guidance.name == "clip"
     title = result.config.prompt if clip else f"{highlighter.guidance.name} guidance (image-space loss)"
-    fig, ax = plt.subplots(figsize=(6, 3.5))
+    fig = new_figure((6, 3.5))
+    ax = fig.subplots()
     if result.history:
         it = np.array([h["iteration"] for h in result.history])
         # CLIP: similarity, higher is better; other guidances: their loss, on a log scale

@@ -216,18 +216,14 @@ def render_segmentation(path: str | os.PathLike, V: np.ndarray, F: np.ndarray, l
     share : (K,) float, optional
         Area share per class, shown in the legend.
     """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
     from matplotlib.patches import Patch
 
-    from hl.render import render_grid, save_figure
+    from hl.render import new_figure, render_grid, save_figure
 
     colors = class_colors(names) if colors is None else np.asarray(colors)
     image = render_grid(V, F, face_colors=colors[labels], n_views=4, resolution=resolution, up=up)
     h, w = image.shape[:2]
-    fig = plt.figure(figsize=(w / 100, h / 100 + 0.6), dpi=100)
+    fig = new_figure((w / 100, h / 100 + 0.6))
     ax = fig.add_axes([0, 0.6 / (h / 100 + 0.6), 1, h / 100 / (h / 100 + 0.6)])
     ax.imshow(image)
     ax.axis("off")

@@ -66,7 +66,10 @@ class ItemScene:
         """Colour the mesh by ``p`` (None: plain gray) in display ``mode``; segmentations keep their parts."""
         if self.item.kind == SEGMENTATION:
             return
-        colors = gray(len(self.U)) if p is None else vertex_colors(p, mode, threshold)
+        self.show_colors(gray(len(self.U)) if p is None else vertex_colors(p, mode, threshold))
+
+    def show_colors(self, colors: np.ndarray) -> None:
+        """Draw the mesh with sRGB vertex colours (n, 3) uint8 (a styled mesh's own, or those of ``p``)."""
         self.scene.add_glb(f"{self.root}/mesh", mesh_glb(self.U, self.item.F, colors),
                            cast_shadow=False, receive_shadow=False)
 

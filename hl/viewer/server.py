@@ -42,7 +42,7 @@ def check_bindable(host: str, port: int) -> None:
 def start_server(host: str = "127.0.0.1", port: int | None = None):
     """A running ``viser.ViserServer`` on ``host``; on ``port`` exactly, or from 8080 up when None.
 
-    viser's own banner is kept off the terminal (``hl view`` prints its URL itself).
+    viser's own banner is kept off the terminal and out of notebooks (``hl view`` prints its URL itself).
     """
     import viser
 
@@ -54,7 +54,7 @@ def start_server(host: str = "127.0.0.1", port: int | None = None):
         check_bindable(host, port)
     else:
         check_bindable(host, 0)  # still reject a host that cannot be bound at all
-    with contextlib.redirect_stdout(io.StringIO()):
+    with _quiet():
         server = viser.ViserServer(host=host, port=port, verbose=False)
     if strict and server.get_port() != port:
         stop_server(server)
@@ -64,5 +64,24 @@ def start_server(host: str = "127.0.0.1", port: int | None = None):
 
 def stop_server(server) -> None:
     """Stop ``server`` without viser's goodbye line."""
-    with contextlib.redirect_stdout(io.StringIO()):
+    with _quiet():
         server.stop()
+
+
+@contextlib.contextmanager
+def _quiet():
+    """No viser banner: stdout redirected, and rich's console muted (in a notebook rich shows its
+    panels through IPython's display, which no stdout redirection catches)."""
+    try:
+        import rich
+    except ImportError:
+        console = None
+    else:
+        console = rich.get_console()
+        was_quiet, console.quiet = console.quiet, True
+    try:
+        with contextlib.redirect_stdout(io.StringIO()):
+            yield
+    finally:
+        if console is not None:
+            console.quiet = was_quiet
