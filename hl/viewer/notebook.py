@@ -448,6 +448,7 @@ class ThresholdSlider:
                     "image/png": base64.b64encode(self.static_png()).decode("ascii")}
         bundle = dict(self.widget._repr_mimebundle_())  # the widget where widgets run, the picture elsewhere
         bundle["image/png"] = base64.b64encode(self.png()).decode("ascii")
+        bundle["text/plain"] = f"{self.caption}: {self.describe(self._value)}"
         return bundle
 
     def __repr__(self) -> str:

@@ -149,6 +149,7 @@ def test_threshold_slider_widget_follows_its_value(cow):
     assert slider._image.value == slider.png(0.9)
     bundle = slider._repr_mimebundle_()
     assert "application/vnd.jupyter.widget-view+json" in bundle and "image/png" in bundle
+    assert bundle["text/plain"].endswith(slider.describe(0.9))  # what renderers without widgets print
     more, fewer = (yellow(slider.render(t)) for t in (0.3, 0.9))
     assert more > fewer > 0
     assert "p \u2265 0.90" in slider.describe(0.9)
