@@ -35,6 +35,7 @@ import html
 import io
 import math
 import os
+import textwrap
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -207,7 +208,9 @@ def _png(image: np.ndarray, title: str | None) -> bytes:
     from ..render import new_figure
 
     h, w = image.shape[:2]
-    head = 0 if not title else 22 * (title.count("\n") + 1) + 8
+    if title:  # wrapped to the picture's width (under 9 pixels per character at 11 points)
+        title = "\n".join(textwrap.fill(line, max(20, w // 9)) for line in title.splitlines())
+    head = 0 if not title else 18 * (title.count("\n") + 1) + 10
     fig = new_figure((w / 100, (h + head) / 100))
     ax = fig.add_axes((0, 0, 1, h / (h + head)))
     ax.imshow(image, interpolation="nearest")
