@@ -121,19 +121,33 @@ def test_the_page_shows_the_mesh_in_the_highlight_colour(page):
 def test_moving_the_threshold_in_the_page_changes_the_share_shown(page, viewer):
     p = viewer.items[0].p
     before = _highlight_pixels(screenshot(page)).sum()
-    sync_api.expect(page.get_by_text(f"{100 * (p >= 0.5).mean():.1f}% of vertices")).to_be_visible()
+    start = 100 * (p >= 0.5).mean()
+    sync_api.expect(page.get_by_text(f"{start:.1f}% of vertices")).to_be_visible()
+    # Move to the threshold that changes the share most: the short fit's p is far from its ramp and
+    # differs between CPUs, so a fixed threshold may move few vertices on one machine and many on another.
+    steps = np.arange(-49, 50)
+    shares = np.array([100 * (p >= 0.5 + k / 100).mean() for k in steps])
+    k = int(steps[np.argmax(np.abs(shares - start))])
+    threshold, share = 0.5 + k / 100, shares[np.argmax(np.abs(shares - start))]
+    assert abs(share - start) >= 10, "the fixture's run should have a soft region"
     slider = page.get_by_role("slider").first  # the threshold comes first in the panel
     assert slider.get_attribute("aria-valuenow") == "0.5"
     slider.focus()
-    for _ in range(25):
-        page.keyboard.press("ArrowRight")  # 25 steps of 0.01
-    _wait(lambda: math.isclose(viewer.threshold, 0.75), 20, "the threshold to reach the server")
-    share = 100 * (p >= 0.75).mean()
-    assert f"{share:.1f}" != f"{100 * (p >= 0.5).mean():.1f}"
+    for _ in range(abs(k)):
+        page.keyboard.press("ArrowRight" if k > 0 else "ArrowLeft")  # steps of 0.01
+    _wait(lambda: math.isclose(viewer.threshold, threshold), 20, "the threshold to reach the server")
     sync_api.expect(page.get_by_text(f"{share:.1f}% of vertices")).to_be_visible()
-    after = _wait(lambda: (n := _highlight_pixels(screenshot(page)).sum()) < 0.9 * before and n, 20,
-                  "the mesh to be recoloured")
-    assert after > 0
+    grew, seen = share > start, []
+
+    def recoloured():
+        seen.append(int(_highlight_pixels(screenshot(page)).sum()))
+        return seen[-1] > 1.1 * before if grew else 0 < seen[-1] < 0.9 * before
+
+    # the page parses the new mesh asynchronously, in software WebGL: allow a loaded machine a minute
+    try:
+        _wait(recoloured, 60, "the mesh to be recoloured")
+    except AssertionError as error:
+        raise AssertionError(f"{error}: {before} highlight pixels before, then {seen[-3:]}") from None
 
 
 def test_a_click_on_the_mesh_registers_the_vertex_under_the_cursor(page, viewer):
