@@ -5,7 +5,7 @@ refinement writes a new run directory under a temporary folder):
 
 1. ``hl refine RUN --exclude V`` as a fresh process, ``--repeats`` times:
    the wall time of the whole command, split into the interpreter's imports
-   (``python -c "import hl.cli, hl.refine.refiner"`` timed alone) and the
+   (``python -c "import hl.cli, hl.highlighter, hl.refine.refiner, hl.refine.surface, scipy.sparse.csgraph, trimesh"`` timed alone) and the
    phases the refinement records in its ``run.json`` (``seconds``: load the
    source run, prepare the session: rasteriser, anchors, surface graph and,
    with guided iterations, CLIP and its text embedding; spread the clicks;
@@ -53,7 +53,7 @@ def pick_clicks(mask: np.ndarray, k: int, seed: int = 0) -> list[tuple[int, bool
 
 def time_imports(python: str) -> float:
     begin = time.perf_counter()
-    subprocess.run([python, "-c", "import hl.cli, hl.refine.refiner"], check=True)
+    subprocess.run([python, "-c", "import hl.cli, hl.highlighter, hl.refine.refiner, hl.refine.surface, scipy.sparse.csgraph, trimesh"], check=True)
     return time.perf_counter() - begin
 
 

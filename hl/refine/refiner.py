@@ -41,6 +41,9 @@ GUIDANCE_CHOICES = ("run", "none")
 EXTRA_CLICK_ITERATIONS = 10
 #: ... up to this many times ``click_iterations`` in all.
 MAX_CLICK_FACTOR = 3
+#: The refinement checks the whole field every this many iterations (and at the end of each phase)
+#: and ends with the best field checked (see ``_Guard``).
+CHECK_EVERY = 10
 
 
 @dataclass
@@ -355,7 +358,11 @@ def refine(source, include=(), exclude=(), *, include_points=None, exclude_point
         if run_dir is not None:
             runs.prepare_run_dir(run_dir, overwrite=overwrite)
             runs.write_run_start(run_dir, highlighter, extra=record)
-        state = _optimise(highlighter, constraint, mlp, settings, src.p, callback)
+        clicks = np.concatenate([clicks_in, clicks_out])
+        labels = np.concatenate([np.ones(len(clicks_in), bool), np.zeros(len(clicks_out), bool)])
+        guard = _Guard(mlp, highlighter.V_unit, src.p >= config.threshold, targets, clicks, labels, config.threshold)
+        state = _optimise(highlighter, constraint, mlp, settings, src.p, callback, guard)
+        record["clicks"]["guard"] = guard.record()
         click_only = state.planned - settings.iterations
         clock.seconds["click-only"] = sum(h["seconds"] for h in state.history[:click_only])
         clock.seconds["guided"] = sum(h["seconds"] for h in state.history[click_only:])
@@ -382,13 +389,15 @@ def refine(source, include=(), exclude=(), *, include_points=None, exclude_point
     return result
 
 
-def _optimise(highlighter, constraint, mlp, settings: RefineConfig, p_source: np.ndarray, callback):
+def _optimise(highlighter, constraint, mlp, settings: RefineConfig, p_source: np.ndarray, callback, guard=None):
     """Click-only iterations (more while a click is disobeyed), then guided ones; the final state.
 
     Each phase runs in the shared loop (:func:`hl.loop.optimise`: progress, Ctrl-C); when the
     click-only iterations leave a clicked vertex on the wrong side, :data:`EXTRA_CLICK_ITERATIONS`
     more follow, up to :data:`MAX_CLICK_FACTOR` times ``click_iterations``, so that every click is
-    obeyed and the guided iterations start from a field that obeys them.
+    obeyed and the guided iterations start from a field that obeys them. With a :class:`_Guard`,
+    every :data:`CHECK_EVERY` iterations and at the end of each phase the field is checked, and
+    ``mlp`` ends as the best field checked (the source's included).
     """
     import torch
 
@@ -413,6 +422,12 @@ def _optimise(highlighter, constraint, mlp, settings: RefineConfig, p_source: np
             return float(loss.detach()), similarity
         return highlighter.step(mlp, optimizer, generator, exact=exact)
 
+    def after(done: int, overall: int) -> None:
+        if guard is not None and done % CHECK_EVERY == 0:
+            guard.check(mlp, done)
+        if callback is not None:
+            callback(done, overall)
+
     def run(until: int, first: bool) -> bool:
         """Iterate up to ``until``; False when stopped (Ctrl-C)."""
         overall = click_until + settings.iterations
@@ -420,7 +435,9 @@ def _optimise(highlighter, constraint, mlp, settings: RefineConfig, p_source: np
                  # the progress figure shows the source (its probabilities: the field needs no evaluation) and
                  # the result
                  snapshot=(lambda: torch.as_tensor(p_source)) if first else None, snapshot_every=max(until, 1),
-                 callback=None if callback is None else lambda done, _: callback(done, overall))
+                 callback=lambda done, _: after(done, overall))
+        if guard is not None:
+            guard.check(mlp, state.iteration)
         return state.iteration == until
 
     mlp.train()
@@ -432,7 +449,76 @@ def _optimise(highlighter, constraint, mlp, settings: RefineConfig, p_source: np
     if going and settings.iterations:
         run(click_until + settings.iterations, not settings.click_iterations)
     state.planned = click_until + settings.iterations
+    if guard is not None:
+        guard.restore(mlp)
     return state
+
+
+class _Guard:
+    """Keeps the refinement from making things worse than it fixes: the best field checked.
+
+    A field is scored by what it does against the source's mask (p >= threshold):
+
+    - *collateral*: vertices beyond every click's reach (hold weight 1) that it flips;
+    - *disobeyed*: for each clicked vertex on the wrong side, the vertices that click reaches (at
+      least 1): what the click would have fixed.
+
+    The lower the sum, the better (ties: the later field). The source field itself is a candidate
+    (no collateral, its own disobeyed clicks), so a refinement ends no worse by this measure than
+    where it started: two opposite clicks the field cannot separate (adjacent vertices) do not
+    flip the rest of the region to obey both.
+    """
+
+    def __init__(self, mlp, V_unit: np.ndarray, source_mask: np.ndarray, targets, clicks: np.ndarray,
+                 labels: np.ndarray, threshold: float):
+        import copy
+
+        import torch
+
+        device = next(mlp.parameters()).device
+        self.points = torch.as_tensor(np.asarray(V_unit, np.float32), device=device)
+        self.source = np.asarray(source_mask, bool)
+        self.far = np.asarray(targets.hold, np.float32) >= 1.0
+        self.clicks, self.labels = clicks, labels
+        self.worth = np.maximum(np.array([s["vertices"] for s in targets.spreads], np.int64), 1)
+        self.level = math.log(threshold / (1.0 - threshold)) if 0.0 < threshold < 1.0 else 0.0
+        self.best_score = self.score(self.source)
+        self.best_iteration, self.best_state = 0, copy.deepcopy(mlp.state_dict())  # the source field
+        self.checks: list[dict] = [{"iteration": 0, **self._parts(self.source)}]
+
+    def _parts(self, mask: np.ndarray) -> dict:
+        collateral = int((mask[self.far] != self.source[self.far]).sum())
+        wrong = mask[self.clicks] != self.labels
+        return {"collateral": collateral, "disobeyed": int(wrong.sum()), "score": int(collateral + self.worth[wrong].sum())}
+
+    def score(self, mask: np.ndarray) -> int:
+        return self._parts(mask)["score"]
+
+    def check(self, mlp, iteration: int) -> None:
+        import copy
+
+        import torch
+
+        from .constraint import logit
+
+        if self.checks and self.checks[-1]["iteration"] == iteration:
+            return
+        with torch.no_grad():
+            z = torch.cat([logit(mlp, chunk) for chunk in torch.split(self.points, 65536)])
+        parts = self._parts((z >= self.level).cpu().numpy())
+        self.checks.append({"iteration": iteration, **parts})
+        if parts["score"] <= self.best_score:
+            self.best_score, self.best_iteration = parts["score"], iteration
+            self.best_state = copy.deepcopy(mlp.state_dict())
+
+    def restore(self, mlp) -> None:
+        """Load the best field checked into ``mlp`` (unless it is the last one, which ``mlp`` holds)."""
+        if self.checks[-1]["iteration"] != self.best_iteration:
+            mlp.load_state_dict(self.best_state)
+
+    def record(self) -> dict:
+        """What ``run.json`` records: the iteration whose field was kept, and every check."""
+        return {"kept_iteration": self.best_iteration, "checks": self.checks}
 
 
 class _Clock:
@@ -477,6 +563,7 @@ def _report_disobeyed(result, include: np.ndarray, exclude: np.ndarray) -> None:
     p, threshold = result.probabilities, result.config.threshold
     wrong = int((p[include] < threshold).sum() + (p[exclude] >= threshold).sum())
     if wrong:
-        log.warning("%d of %d clicked vertices are still on the wrong side of p = %g after %d iterations; "
-                    "refine again (more click iterations or a higher strength)", wrong, len(include) + len(exclude),
+        log.warning("%d of %d clicked vertices are still on the wrong side of p = %g after %d iterations "
+                    "(obeying them would have changed more beyond the clicks than they fix, e.g. opposite clicks "
+                    "closer than the field can separate); refine again (more click iterations, a higher strength)", wrong, len(include) + len(exclude),
                     threshold, result.iterations_done)

@@ -177,7 +177,7 @@ def grown_run(capsule, tmp_path_factory):
     """A run fitted (TargetGuidance) to a WRONG region: the top of the cap (z > 0.78) grown down to z > 0.63.
 
     (The capsule's cylinder has no vertices between its two end rings at z = +-0.6, so the band
-    lies on the hemisphere: three rings of 24 vertices.)
+    lies on the hemisphere: up to three rings of 24 vertices; the short fit gets one to three.)
     """
     V, F, _ = capsule
     config = hl.preset("paper", object="capsule", region="top")
@@ -192,7 +192,7 @@ def grown_run(capsule, tmp_path_factory):
 def test_a_click_just_outside_the_true_edge_takes_spill_away_and_keeps_the_part(capsule, grown_run):
     V, F, _ = capsule
     truth, start = V[:, 2] > 0.78, hl.load_run(grown_run).mask
-    assert np.all(start[truth]) and (start & ~truth).sum() > 50  # the whole top and a band below it
+    assert np.all(start[truth]) and (start & ~truth).sum() >= 20  # the whole top and a band below it (1-3 rings)
     spill = np.flatnonzero(start & ~truth)
     click = int(spill[np.argmax(V[spill, 2])])  # the wrong vertex nearest the true edge (z = 0.78)
     result = hl.refine(grown_run, exclude=[click], guidance="none", progress=False)
@@ -232,3 +232,28 @@ def test_the_help_states_refine_configs_defaults():
     from hl.refine.cli import DEFAULTS
 
     assert DEFAULTS == {name: getattr(RefineConfig(), name) for name in DEFAULTS}
+
+
+def test_two_opposite_clicks_the_field_cannot_separate_change_no_more_than_they_fix(capsule, target_run):
+    """Adjacent "in" and "out" clicks on the cap: the refinement keeps the best field it checked.
+
+    The field is smooth in space, so two neighbouring vertices on opposite sides are hard to obey;
+    pushing on (the penalty grows) would flip much beyond the clicks. The guard keeps the field
+    whose flips beyond every click's reach plus what its disobeyed clicks would have fixed are
+    fewest, the source's included: so beyond the clicks' reach the refinement flips no more
+    vertices than the "out" click reaches.
+    """
+    V, F, target = capsule
+    source = hl.load_run(target_run)
+    top = int(np.argmax(V[:, 2]))  # the pole, inside the cap
+    neighbour = int(next(v for v in np.unique(F[np.any(F == top, axis=1)]) if v != top))
+    result = hl.refine(target_run, include=[top], exclude=[neighbour], guidance="none", progress=False, hold=0.0)
+    record = result.field.meta["clicks"]
+    targets = click_targets(surface_graph(V, F), np.array([top]), np.array([neighbour]), source.mask, record["reach"])
+    far = targets.hold == 1
+    flipped_far = int(((result.mask != source.mask) & far).sum())
+    worth = [s["vertices"] for s in record["spreads"] if s["vertex"] == neighbour][0]
+    assert flipped_far <= worth
+    checks = record["guard"]["checks"]
+    kept = [c for c in checks if c["iteration"] == record["guard"]["kept_iteration"]][0]
+    assert kept["score"] == min(c["score"] for c in checks) and kept["collateral"] == flipped_far
