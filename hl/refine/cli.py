@@ -17,10 +17,12 @@ what the surface evidence gives the click: a click that lands on the wrong side 
 region spreads through the wrong-side stretch it landed in, never across the region's boundary, no
 deeper than the click itself lies from that boundary, not across creases, not past halfway to an
 opposite click, and at most --reach far. Everything else is held where it was. The field is
-optimised on the clicks alone (--click-iterations, tens of milliseconds each: no rendering, no
-CLIP), then, with --iterations N, N more iterations with the run's guidance too (a CLIP forward and
-backward pass each). Writes a NEW run directory (default RUN-refined-1, -2, ...); RUN itself is
-never modified.
+optimised on the clicks alone (--click-iterations, about 50 ms each on a 2-core CPU: no rendering,
+no CLIP), then, with --iterations N, N more iterations with the run's guidance too (a CLIP forward
+and backward pass each). Every 10 iterations the whole field is checked, and the refinement ends
+with the best field it saw (the source's included): it never flips more beyond the clicks' reach
+than the clicks would fix. Writes a NEW run directory (default RUN-refined-1, -2, ...); RUN itself
+is never modified.
 
 examples:
   hl refine runs/cow-hat --include 812,813 --exclude 40 -o runs/cow-hat-2
