@@ -18,7 +18,8 @@ Where the clicks go (``--protocol``):
 ``boundary``  any wrong vertex, nearest the true boundary first: the misclassified
               vertex closest (along edges) to a vertex of the other true label,
               i.e. just outside (or inside) the true part's edge, where a person
-              often clicks and where a click that spreads blindly crosses the edge
+              often clicks and where a click that spreads blindly crosses the edge;
+              a vertex clicked before and still wrong is passed over
 
 Wrong starts (``--start``):
 
@@ -97,8 +98,11 @@ def wrong_start(V, F, labels, part, truth, start: str) -> np.ndarray:
     return (geodesic_from(V, F, ~truth) > MARGIN * diagonal).astype(np.float32)
 
 
-def next_click(V, F, mask: np.ndarray, truth: np.ndarray) -> tuple[int, bool] | None:
-    """iSeg's click: the misclassified vertex farthest from every correct one, and its true label."""
+def next_click(V, F, mask: np.ndarray, truth: np.ndarray, clicked=()) -> tuple[int, bool] | None:
+    """iSeg's click: the misclassified vertex farthest from every correct one, and its true label.
+
+    (``clicked`` is unused: iSeg's protocol as it is.)
+    """
     wrong = mask != truth
     if not wrong.any():
         return None
@@ -108,9 +112,15 @@ def next_click(V, F, mask: np.ndarray, truth: np.ndarray) -> tuple[int, bool] | 
     return vertex, bool(truth[vertex])
 
 
-def next_boundary_click(V, F, mask: np.ndarray, truth: np.ndarray) -> tuple[int, bool] | None:
-    """A person's click: the misclassified vertex nearest the true boundary, and its true label."""
+def next_boundary_click(V, F, mask: np.ndarray, truth: np.ndarray, clicked=()) -> tuple[int, bool] | None:
+    """A person's click: the misclassified vertex nearest the true boundary, and its true label.
+
+    A vertex clicked before and still wrong is passed over (a person clicks elsewhere rather than
+    on the same spot again; the smooth field cannot always obey two opposite clicks on
+    neighbouring vertices, and clicking there again changes nothing).
+    """
     wrong = mask != truth
+    wrong[np.asarray(list(clicked), np.int64)] = False
     if not wrong.any():
         return None
     to_other = np.where(truth, geodesic_from(V, F, ~truth), geodesic_from(V, F, truth))
@@ -142,7 +152,9 @@ def run_case(mesh, labels, part, start, guidance_choice, fit_iterations, options
     result = hl.highlight(mesh, config=config, guidance=TargetGuidance(wrong), progress=False)
     scores, seconds, optimising = {0: iou(result.mask, truth)}, [], []
     for k in range(1, max(REPORT_AT) + 1):
-        click = PROTOCOLS[protocol](mesh.V, mesh.F, result.mask, truth)
+        earlier = result.field.meta.get("clicks") or {}
+        click = PROTOCOLS[protocol](mesh.V, mesh.F, result.mask, truth,
+                                    set(earlier.get("include", [])) | set(earlier.get("exclude", [])))
         if click is None:  # perfect already: later clicks change nothing
             scores[k] = scores[k - 1]
             continue
