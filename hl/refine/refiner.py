@@ -393,9 +393,10 @@ def _optimise(highlighter, constraint, mlp, settings: RefineConfig, p_source: np
     """Click-only iterations (more while a click is disobeyed), then guided ones; the final state.
 
     Each phase runs in the shared loop (:func:`hl.loop.optimise`: progress, Ctrl-C); when the
-    click-only iterations leave a clicked vertex on the wrong side, :data:`EXTRA_CLICK_ITERATIONS`
-    more follow, up to :data:`MAX_CLICK_FACTOR` times ``click_iterations``, so that every click is
-    obeyed and the guided iterations start from a field that obeys them. With a :class:`_Guard`,
+    click-only iterations leave a clicked vertex on the wrong side (or, with a guard, a field that
+    scores worse than the best one checked), :data:`EXTRA_CLICK_ITERATIONS` more follow, up to
+    :data:`MAX_CLICK_FACTOR` times ``click_iterations``, so that every click is obeyed and the
+    guided iterations start from a field that obeys them. With a :class:`_Guard`,
     every :data:`CHECK_EVERY` iterations and at the end of each phase the field is checked, and
     ``mlp`` ends as the best field checked (the source's included).
     """
@@ -443,7 +444,10 @@ def _optimise(highlighter, constraint, mlp, settings: RefineConfig, p_source: np
     mlp.train()
     going = run(click_until, True) if click_until else True
     limit = MAX_CLICK_FACTOR * settings.click_iterations
-    while going and click_until and click_until < limit and constraint.disobeyed():
+    # more while a click is disobeyed, or while the latest field flips more than the best one checked (obeying
+    # a click can drag the field beyond its reach for a while; the hold term pulls it back)
+    while going and click_until and click_until < limit and (constraint.disobeyed()
+                                                             or (guard is not None and guard.behind())):
         click_until = min(click_until + EXTRA_CLICK_ITERATIONS, limit)
         going = run(click_until, False)
     if going and settings.iterations:
@@ -510,6 +514,10 @@ class _Guard:
         if parts["score"] <= self.best_score:
             self.best_score, self.best_iteration = parts["score"], iteration
             self.best_state = copy.deepcopy(mlp.state_dict())
+
+    def behind(self) -> bool:
+        """Whether the latest field checked scores worse than the best one."""
+        return self.checks[-1]["score"] > self.best_score
 
     def restore(self, mlp) -> None:
         """Load the best field checked into ``mlp`` (unless it is the last one, which ``mlp`` holds)."""
