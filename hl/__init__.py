@@ -9,6 +9,9 @@ The core turns (mesh, text) into a probability per vertex::
     result.field.query(points)    # the field anywhere, original coordinates
     result.mesh                   # HighlightedMesh: what edits and segmentation take
 
+    styled = hl.stylize(mesh, prompt="a dog made of bricks")   # Text2Mesh's colours + displacement
+    styled.colors, styled.displacement, styled.V                # what hl-edit style/compose take
+
 Heavy modules (torch, open_clip) load on first use, so importing hl is cheap.
 """
 
@@ -38,6 +41,12 @@ _EXPORTS = {
     "load_probabilities": "hl.probabilities",
     "render_grid": "hl.render",
     "refine": "hl.refine",
+    "stylize": "hl.stylize",
+    "Stylization": "hl.stylize.stylizer",
+    "StyleField": "hl.stylize.field",
+    "StyleConfig": "hl.stylize.config",
+    "style_preset": "hl.stylize.config",
+    "StyleTargetGuidance": "hl.stylize.guidance",
 }
 
 __all__ = sorted(_EXPORTS)

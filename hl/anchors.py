@@ -68,6 +68,14 @@ class Anchors:
         """
         if self.exact:
             return F[fid], bary.astype(np.float32)
+        return self.point_weights(points)
+
+    def point_weights(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The ``k`` nearest anchors of each point (k, 3) and their Gaussian weights (approximate mode).
+
+        Returns index (k, A) int64 and weight (k, A) float32, rows summing to 1
+        (as :meth:`pixel_weights` reads a pixel; a stylization reads its vertices so).
+        """
         if self._tree is None:
             from scipy.spatial import cKDTree
 

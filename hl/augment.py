@@ -8,9 +8,15 @@ torch ops so gradients reach the field. The warp is torchvision's
 all distorted images of an iteration at once: one ``grid_sample`` instead of
 one per image. Randomness comes from an explicit ``torch.Generator`` so runs
 are reproducible and resumable.
+
+Stylization's local crops are torchvision's ``RandomResizedCrop`` (same box
+distribution, same draws from the same generator state, same antialiased
+bilinear resize), as pure functions of the images and a generator.
 """
 
 from __future__ import annotations
+
+import math
 
 import torch
 import torch.nn.functional as nnf
@@ -114,3 +120,55 @@ def to_clip_input(images: torch.Tensor, size: int, mean: torch.Tensor, std: torc
     if images.shape[-1] != size or images.shape[-2] != size:
         images = nnf.interpolate(images, size=(size, size), mode="bilinear", align_corners=False, antialias=True)
     return (images - mean[None, :, None, None]) / std[None, :, None, None]
+
+
+def random_resized_crop_box(height: int, width: int, scale: tuple[float, float], ratio: tuple[float, float],
+                            generator: torch.Generator) -> tuple[int, int, int, int]:
+    """A crop box ``(top, left, h, w)`` drawn as torchvision's ``RandomResizedCrop.get_params`` draws it.
+
+    Up to 10 tries of an area share in ``scale`` and a log-uniform aspect
+    ratio in ``ratio``; the first box that fits is placed uniformly; if none
+    fits, the largest centred box within the ratio range. Drawn from
+    ``generator`` in torchvision's order, so the same generator state gives
+    torchvision's box.
+    """
+    area = height * width
+    log_ratio = torch.log(torch.tensor(ratio, dtype=torch.float32))
+    for _ in range(10):
+        target_area = area * torch.empty(1).uniform_(scale[0], scale[1], generator=generator).item()
+        aspect = math.exp(torch.empty(1).uniform_(float(log_ratio[0]), float(log_ratio[1]),
+                                                  generator=generator).item())
+        w = int(round(math.sqrt(target_area * aspect)))
+        h = int(round(math.sqrt(target_area / aspect)))
+        if 0 < w <= width and 0 < h <= height:
+            top = int(torch.randint(0, height - h + 1, size=(1,), generator=generator).item())
+            left = int(torch.randint(0, width - w + 1, size=(1,), generator=generator).item())
+            return top, left, h, w
+    in_ratio = width / height
+    if in_ratio < min(ratio):
+        w, h = width, int(round(width / min(ratio)))
+    elif in_ratio > max(ratio):
+        h, w = height, int(round(height * max(ratio)))
+    else:
+        w, h = width, height
+    return (height - h) // 2, (width - w) // 2, h, w
+
+
+def resized_crop(images: torch.Tensor, box: tuple[int, int, int, int], size) -> torch.Tensor:
+    """Crop ``box`` = (top, left, h, w) out of images (B, C, H, W) and resize it to ``size`` (int or (h, w)).
+
+    As torchvision's ``resized_crop`` on tensors: bilinear, ``align_corners=False``, antialiased; differentiable.
+    """
+    top, left, h, w = box
+    size = (size, size) if isinstance(size, int) else tuple(size)
+    crop = images[..., top:top + h, left:left + w]
+    return nnf.interpolate(crop, size=size, mode="bilinear", align_corners=False, antialias=True)
+
+
+def random_resized_crops(images: torch.Tensor, scale: tuple[float, float], ratio: tuple[float, float],
+                         generator: torch.Generator) -> torch.Tensor:
+    """Each image (B, C, H, W) cropped at its own random box (:func:`random_resized_crop_box`) and resized
+    back to (H, W): torchvision's ``RandomResizedCrop((H, W), scale, ratio)``, one draw per image, in order."""
+    _, _, h, w = images.shape
+    return torch.cat([resized_crop(images[i:i + 1], random_resized_crop_box(h, w, scale, ratio, generator), (h, w))
+                      for i in range(len(images))])

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import json
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import torch
@@ -31,13 +31,18 @@ class TrainingState:
         Iterations completed.
     history : list of dict
         One record per completed iteration (``iteration``, ``loss``, ``similarity``, ``seconds``).
-    snapshots : list of (int, (n,) float32 tensor)
-        Field values at all vertices at some iterations, for the progress figure.
+    snapshots : list of (int, (n,) or (n, c) float32 tensor)
+        Field values at all vertices at some iterations, for the progress figure
+        (a highlight keeps p (n,), a stylization colour and displacement (n, 4)).
+    extra : dict of str -> tensor
+        Any other state the caller needs to continue exactly (a stylization keeps the
+        displacement its ray-casting scene was built from).
     """
 
     iteration: int
     history: list
     snapshots: list
+    extra: dict = field(default_factory=dict)
 
 
 def save_checkpoint(path: str | os.PathLike, mlp: torch.nn.Module, optimizer: torch.optim.Optimizer,
@@ -55,6 +60,8 @@ def save_checkpoint(path: str | os.PathLike, mlp: torch.nn.Module, optimizer: to
     tensors["rng.torch"] = torch.get_rng_state().contiguous()  # unused by the loop today; cheap insurance
     for i, (iteration, values) in enumerate(state.snapshots):
         tensors[f"snapshot.{i}"] = values.detach().cpu().contiguous()
+    for name, value in state.extra.items():
+        tensors[f"extra.{name}"] = value.detach().cpu().contiguous()
     meta = {"iteration": state.iteration, "history": state.history,
             "snapshot_iterations": [it for it, _ in state.snapshots],
             "param_groups": opt["param_groups"]}
@@ -121,12 +128,15 @@ def read_checkpoint_meta(path: str | os.PathLike) -> dict:
 
 
 def load_checkpoint(path: str | os.PathLike, mlp: torch.nn.Module, optimizer: torch.optim.Optimizer,
-                    generator: torch.Generator, n_vertices: int | None = None) -> TrainingState:
+                    generator: torch.Generator, n_vertices: int | None = None,
+                    snapshot_shape: tuple[int, ...] = (), extra: dict | None = None) -> TrainingState:
     """Restore ``mlp``, ``optimizer`` and ``generator`` in place; return the training state.
 
     The file is read with safetensors (no pickle). Its JSON metadata is
     checked for types and ranges, every tensor for the shape the model and
-    the optimiser expect (and snapshots ``n_vertices`` values, when given);
+    the optimiser expect (snapshots: ``n_vertices`` rows, when given, of
+    ``snapshot_shape`` each: () for one value per vertex, (4,) for four;
+    ``extra``: name -> the shape each extra tensor must have);
     the optimiser's hyper-parameters are the ones it was built with (from
     the validated run configuration), not the file's. Torch's global RNG is
     restored too when the file has it.
@@ -176,17 +186,25 @@ def load_checkpoint(path: str | os.PathLike, mlp: torch.nn.Module, optimizer: to
         snapshots = []
         for i, it in enumerate(meta["snapshot_iterations"]):
             values = tensors[f"snapshot.{i}"]
-            if values.ndim != 1 or not values.is_floating_point() or (
-                    n_vertices is not None and len(values) != n_vertices):
-                raise ValueError(f"snapshot.{i} is not a vector of probabilities")
+            if values.ndim != 1 + len(snapshot_shape) or tuple(values.shape[1:]) != tuple(snapshot_shape) or \
+                    not values.is_floating_point() or (n_vertices is not None and len(values) != n_vertices):
+                raise ValueError(f"snapshot.{i} is not a vector of probabilities" if not snapshot_shape else
+                                 f"snapshot.{i} does not hold {snapshot_shape} values per vertex")
             snapshots.append((int(it), values))
+        extras = {}
+        for name, shape in (extra or {}).items():
+            value = tensors.get(f"extra.{name}")
+            if value is None or tuple(value.shape) != tuple(shape) or not value.is_floating_point() or \
+                    not torch.isfinite(value).all():
+                raise ValueError(f"extra.{name} is missing or not {tuple(shape)} finite values")
+            extras[name] = value
         mlp.load_state_dict({k: v.to(device) for k, v in field.items()})
         groups = optimizer.state_dict()["param_groups"]
         optimizer.load_state_dict({"state": slots, "param_groups": groups})
         generator.set_state(tensors["rng.sampling"])
         if "rng.torch" in tensors:
             torch.set_rng_state(tensors["rng.torch"])
-        return TrainingState(int(meta["iteration"]), list(meta["history"]), snapshots)
+        return TrainingState(int(meta["iteration"]), list(meta["history"]), snapshots, extras)
     except InputError:
         raise
     except Exception as exc:  # a damaged or foreign file is the user's problem, not a bug

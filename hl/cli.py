@@ -68,6 +68,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "refine": ("hl.refine.cli", "correct a run's region by clicks (vertex ids or points); writes a new run"),
     "view": ("hl.viewer.cli", "look at runs, segmentations and edits in the browser; refine by clicks"),
     "batch": ("hl.batch.cli", "run many meshes and prompts from a JOBS file, on local workers or a Ray cluster"),
+    "stylize": ("hl.stylize.cli", "colours and geometric detail from text (Text2Mesh), whole mesh or in a region"),
 }
 
 

@@ -155,7 +155,7 @@ def save_sidecars(path: str | os.PathLike, p: np.ndarray, field=None) -> list[Pa
 
 
 def write_mesh(path: str | os.PathLike, V: np.ndarray, F: np.ndarray, vertex_colors=None,
-               face_colors=None, vertex_attributes: dict | None = None) -> Path:
+               face_colors=None, vertex_attributes: dict | None = None, comments: list | None = None) -> Path:
     """Write a mesh atomically, in the format of ``path``'s extension.
 
     PLY is written by :func:`ply_bytes` with double-precision coordinates, so
@@ -169,6 +169,8 @@ def write_mesh(path: str | os.PathLike, V: np.ndarray, F: np.ndarray, vertex_col
     vertex_colors, face_colors : (n, 4) / (m, 4) uint8, optional
     vertex_attributes : dict of name -> (n,) float, optional
         Written as extra float vertex properties (PLY only).
+    comments : list of str, optional
+        PLY header comments (PLY only), e.g. what made the file.
     """
     import trimesh
 
@@ -176,7 +178,7 @@ def write_mesh(path: str | os.PathLike, V: np.ndarray, F: np.ndarray, vertex_col
 
     path = Path(path)
     if path.suffix.lower() == ".ply":
-        write_bytes_atomic(path, ply_bytes(V, F, vertex_colors, face_colors, vertex_attributes))
+        write_bytes_atomic(path, ply_bytes(V, F, vertex_colors, face_colors, vertex_attributes, comments))
         return path
     mesh = trimesh.Trimesh(V, F, process=False)
     if face_colors is not None:
@@ -189,7 +191,7 @@ def write_mesh(path: str | os.PathLike, V: np.ndarray, F: np.ndarray, vertex_col
 
 
 def ply_bytes(V: np.ndarray, F: np.ndarray, vertex_colors=None, face_colors=None,
-              vertex_attributes: dict | None = None) -> bytes:
+              vertex_attributes: dict | None = None, comments: list | None = None) -> bytes:
     """A binary little-endian PLY file of the mesh, with ``property double x/y/z``.
 
     trimesh's PLY exporter always writes ``float`` (float32) coordinates,
@@ -208,13 +210,20 @@ def ply_bytes(V: np.ndarray, F: np.ndarray, vertex_colors=None, face_colors=None
         RGB(A); alpha 255 where not given.
     vertex_attributes : dict of name -> (n,) float, optional
         Extra vertex properties, stored as float32 (e.g. ``highlight`` = p).
+    comments : list of str, optional
+        ``comment`` lines of the header (one line each, ASCII).
 
     Returns
     -------
     bytes
     """
     V, F = np.asarray(V, np.float64), np.asarray(F)
-    header = ["ply", "format binary_little_endian 1.0", f"element vertex {len(V)}"]
+    header = ["ply", "format binary_little_endian 1.0"]
+    for comment in comments or []:
+        if "\n" in comment or "\r" in comment or not comment.isascii():
+            raise ValueError("a PLY comment is one line of ASCII")
+        header.append(f"comment {comment}")
+    header.append(f"element vertex {len(V)}")
     fields = [(axis, "<f8") for axis in "xyz"]
     header += [f"property double {axis}" for axis in "xyz"]
     columns = {axis: V[:, k] for k, axis in enumerate("xyz")}

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import copy
 import logging
-import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -19,7 +18,6 @@ import numpy as np
 import torch
 
 from .anchors import build_anchors
-from .camera import ring_views
 from .checkpoint import CHECKPOINT_FILE, TrainingState, load_checkpoint, save_checkpoint
 from .config import HighlightConfig
 from .field import FieldMLP, HighlightField
@@ -28,6 +26,7 @@ from .highlighted_mesh import HighlightedMesh
 from .loop import Interrupted, optimise, progress_mode
 from .mesh import Mesh, load_mesh, validate_mesh
 from .normalize import Normalizer
+from .primary_view import choose_primary_view
 from .raster import Rasterizer
 from .runtime import resolve_device, use_threads
 from .shading import Shader, anchor_values_to_pixels
@@ -131,21 +130,12 @@ class Highlighter:
     # -- primary view -------------------------------------------------------------------------
 
     def primary_view(self) -> tuple[float, float]:
-        """The configured primary view, or the ring view the guidance scores highest."""
-        views = self.config.views
-        if views.primary_view is not None:
-            return tuple(views.primary_view)
-        ring = ring_views(views.ring_views, views.ring_elevation)
-        rendered = [make_view(self.rasterizer, self.anchors, a, self.config.render, self.device) for a in ring]
-        with torch.no_grad():
-            gray = [torch.zeros(len(v.pixels), device=self.device) for v in rendered]
-            scores = self.guidance.score_views(self.shader.compose(gray, rendered))
-        best = (0.0, 0.0) if scores is None else tuple(float(x) for x in ring[int(np.argmax(scores))])
-        if scores is not None:
-            log.info("primary view: azimuth %.0f deg, elevation %.0f deg (best of %d ring views)",
-                     math.degrees(best[0]), math.degrees(best[1]), len(ring))
-        views.primary_view = best
-        return best
+        """The configured primary view, or the ring view the guidance scores highest (gray renders)."""
+        def render_gray(ring):
+            rendered = [make_view(self.rasterizer, self.anchors, a, self.config.render, self.device) for a in ring]
+            return self.shader.compose([torch.zeros(len(v.pixels), device=self.device) for v in rendered], rendered)
+
+        return choose_primary_view(self.config.views, render_gray, self.guidance.score_views)
 
     # -- one iteration ------------------------------------------------------------------------
 

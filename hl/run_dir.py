@@ -1,6 +1,13 @@
-"""Run directories: everything a highlight run writes, and reading it back.
+"""Run directories: everything an optimisation run writes, and reading it back.
 
-::
+Every optimisation (``hl highlight``, ``hl refine``, ``hl stylize``) writes an
+ordinary run directory with the same record (``config.json``, ``run.json``
+with its ``kind``, ``checkpoint.safetensors``, ``log.csv``, ``loss.png``,
+``renders/``); what differs is the result files. The shared part lives here:
+preparing the folder (:func:`prepare_run_dir`), recording the start
+(:func:`write_run_start`), reading it back for ``--resume``
+(:func:`read_run_start`), the log and the loss figure, the status update
+(:func:`finish_record`). A highlight run holds::
 
     RUN_DIR/
       probabilities.npy        float32 (n,), input vertex order, in [0, 1]
@@ -12,13 +19,16 @@
       loss.png                 CLIP similarity (or target loss) over iterations
       log.csv                  one row per iteration
       config.json              the fully resolved HighlightConfig
-      run.json                 input mesh (path, sha256), status, iterations done
+      run.json                 kind, input mesh (path, sha256), status, iterations done
       checkpoint.safetensors   resumable optimisation state
+
+A stylize run's result files are listed in :mod:`hl.stylize.outputs`.
 """
 
 from __future__ import annotations
 
 import csv
+import dataclasses
 import hashlib
 import io
 import json
@@ -30,7 +40,7 @@ import numpy as np
 
 from .atomic import check_output_dir, check_writable_dir, make_dirs, write_text_atomic
 from .checkpoint import CHECKPOINT_FILE, read_checkpoint_meta
-from .config import HighlightConfig, config_from_dict, config_to_dict
+from .config import config_from_dict
 from .errors import InputError
 from .field import HighlightField
 from .highlighted_mesh import (GRAY, HIGHLIGHT, HighlightedMesh, highlight_colors, highlighted_share, write_mesh,
@@ -43,6 +53,8 @@ RUN_FILES = ("probabilities.npy", "highlight.ply", "field.safetensors", "field.j
 #: Every file a run writes (relative to the run directory); ``--overwrite`` removes exactly these.
 OUTPUT_FILES = RUN_FILES + ("checkpoint.safetensors", "log.csv", "loss.png", "renders/final.png",
                             "renders/progress.png")
+#: ``run.json``'s ``kind`` of each optimisation (a record without one is a highlight, as written before kinds).
+KINDS = ("highlight", "stylize")
 
 
 def prepare_run_dir(run_dir: str | os.PathLike, overwrite: bool = False, create: bool = True) -> Path:
@@ -80,35 +92,38 @@ def _sha256(path: Path) -> str:
     return digest.hexdigest()
 
 
-def _check_not_an_output(run_dir: Path, mesh: Path | None) -> None:
+def _check_not_an_output(run_dir: Path, mesh: Path | None, outputs=OUTPUT_FILES) -> None:
     """An input file is never overwritten: refuse a mesh that this run would write over."""
     if mesh is None:
         return
     mesh = Path(mesh).resolve()
-    for name in OUTPUT_FILES:
+    for name in outputs:
         if (run_dir / name).resolve() == mesh:
             raise InputError(f"{mesh}: the input mesh is one of the files the run directory {run_dir} gets "
                              f"written over; copy it elsewhere or choose another run directory")
 
 
-def write_run_start(run_dir: str | os.PathLike, highlighter, extra: dict | None = None) -> None:
+def write_run_start(run_dir: str | os.PathLike, highlighter, extra: dict | None = None, kind: str = "highlight",
+                    outputs=OUTPUT_FILES) -> None:
     """Record the resolved config and the input mesh before optimising (what ``--resume`` needs).
 
-    Outputs of an earlier run in ``run_dir`` (there only with ``--overwrite``)
-    are removed first, so that no stale checkpoint or result can be mistaken
-    for this run's. ``extra`` (JSON-ready) is added to ``run.json``, e.g. a
-    refined run's ``refined_from`` and ``clicks``.
+    ``highlighter`` is the optimiser object (a :class:`~hl.highlighter.Highlighter`
+    or :class:`~hl.stylize.stylizer.Stylizer`: its ``config`` dataclass and
+    ``mesh``). Outputs of an earlier run in ``run_dir`` (``outputs``, there
+    only with ``--overwrite``) are removed first, so that no stale checkpoint
+    or result can be mistaken for this run's. ``extra`` (JSON-ready) is added
+    to ``run.json``, e.g. a refined run's ``refined_from`` and ``clicks``.
     """
     run_dir = Path(run_dir)
     source = highlighter.mesh.source
-    _check_not_an_output(run_dir, source)
+    _check_not_an_output(run_dir, source, outputs)
     run_dir.mkdir(exist_ok=True)
-    for name in OUTPUT_FILES:
+    for name in outputs:
         stale = run_dir / name
         if stale.is_file() or stale.is_symlink():
             stale.unlink()
-    write_text_atomic(run_dir / "config.json", json.dumps(config_to_dict(highlighter.config), indent=2))
-    record = {"mesh": str(Path(source).resolve()) if source else None,
+    write_text_atomic(run_dir / "config.json", json.dumps(dataclasses.asdict(highlighter.config), indent=2))
+    record = {"kind": kind, "mesh": str(Path(source).resolve()) if source else None,
               "mesh_sha256": _sha256(Path(source)) if source else None,
               "n_vertices": highlighter.mesh.n_vertices, "n_faces": highlighter.mesh.n_faces,
               "status": "running", "iterations_done": 0, **(extra or {})}
@@ -123,16 +138,38 @@ def _read_json(path: Path, what: str):
         raise InputError(f"{path}: damaged {what} ({text})") from None
 
 
-def read_run_start(run_dir: str | os.PathLike) -> tuple[HighlightConfig, Path]:
-    """(config, mesh path) of a run, checking that the mesh file is unchanged."""
+def run_kind(record) -> str:
+    """The ``kind`` of a ``run.json`` record (``highlight`` for records written before kinds existed)."""
+    kind = record.get("kind", "highlight") if isinstance(record, dict) else "highlight"
+    return kind if isinstance(kind, str) else "highlight"
+
+
+def read_run_start(run_dir: str | os.PathLike, kind: str = "highlight", outputs=OUTPUT_FILES):
+    """(config, mesh path) of a run of ``kind``, checking that the mesh file is unchanged.
+
+    The config is a :class:`~hl.config.HighlightConfig` for a highlight and a
+    :class:`~hl.stylize.config.StyleConfig` for a stylization, read with the
+    same strict checks. A run of another kind is refused with the command
+    that continues it.
+    """
     run_dir = Path(run_dir)
     if not run_dir.is_dir():
         raise InputError(f"{run_dir}: no such run directory")
     for name in ("config.json", "run.json"):
         if not (run_dir / name).is_file():
-            raise InputError(f"{run_dir}: not a highlight run directory (no {name})")
-    config = config_from_dict(_read_json(run_dir / "config.json", "run configuration")).validate()
+            raise InputError(f"{run_dir}: not a {kind} run directory (no {name})")
     record = _read_json(run_dir / "run.json", "run record")
+    found = run_kind(record)
+    if found != kind:
+        hint = f"; continue it with: hl {found} --resume {run_dir}" if found in KINDS else ""
+        raise InputError(f"{run_dir}: a {found} run, not a {kind} run{hint}")
+    data = _read_json(run_dir / "config.json", "run configuration")
+    if kind == "stylize":
+        from .stylize.config import style_config_from_dict
+
+        config = style_config_from_dict(data).validate()
+    else:
+        config = config_from_dict(data).validate()
     if isinstance(record, dict) and "refined_from" in record:  # resuming would drop its clicks
         raise InputError(f"{run_dir}: a refinement by clicks; continue it with: hl refine {run_dir} "
                          f"(it keeps its clicks)")
@@ -145,7 +182,7 @@ def read_run_start(run_dir: str | os.PathLike) -> tuple[HighlightConfig, Path]:
         raise InputError(f"{run_dir}: its input mesh {mesh} is gone")
     if _sha256(mesh) != record["mesh_sha256"]:
         raise InputError(f"{run_dir}: its input mesh {mesh} changed since the run started")
-    _check_not_an_output(run_dir, mesh)
+    _check_not_an_output(run_dir, mesh, outputs)
     read_checkpoint_meta(run_dir / CHECKPOINT_FILE)  # a missing or damaged checkpoint stops here, early
     return config, mesh
 
@@ -161,9 +198,25 @@ def write_run(run_dir: str | os.PathLike, result, highlighter, complete: bool = 
     hm.field.save(run_dir)
     _write_log(run_dir / "log.csv", result.history)
     _write_figures(run_dir, result, highlighter)
-    record = json.loads((run_dir / "run.json").read_text())
-    record.update(status="complete" if complete else "interrupted", iterations_done=result.iterations_done)
-    write_text_atomic(run_dir / "run.json", json.dumps(record, indent=2))
+    finish_record(run_dir, result.iterations_done, complete)
+
+
+def finish_record(run_dir: str | os.PathLike, iterations_done: int, complete: bool, **updates) -> None:
+    """Set ``run.json``'s status (``complete`` or ``interrupted``) and iterations done, plus ``updates``."""
+    path = Path(run_dir) / "run.json"
+    record = json.loads(path.read_text())
+    record.update(status="complete" if complete else "interrupted", iterations_done=iterations_done, **updates)
+    write_text_atomic(path, json.dumps(record, indent=2))
+
+
+def sha256_of(path: str | os.PathLike) -> str:
+    """Hex SHA-256 of a file's bytes (what ``run.json`` records of the input mesh)."""
+    return _sha256(Path(path))
+
+
+def write_log(path: str | os.PathLike, history: list) -> None:
+    """``log.csv``: one row per iteration (iteration, loss, similarity, seconds)."""
+    _write_log(Path(path), history)
 
 
 def _write_log(path: Path, history: list) -> None:
@@ -226,13 +279,31 @@ def _write_figures(run_dir: Path, result, highlighter) -> None:
                  else f"{highlighter.guidance.name} guidance", fontsize=10)
     save_figure(run_dir / "renders" / "progress.png", fig)
 
-    clip = highlighter.guidance.name == "clip"
-    title = result.config.prompt if clip else f"{highlighter.guidance.name} guidance (image-space loss)"
+    write_loss_figure(run_dir / "loss.png", result.history, highlighter.guidance.name, result.config.prompt)
+
+
+def write_loss_figure(path: str | os.PathLike, history: list, guidance: str, prompt: str) -> None:
+    """``loss.png``: CLIP similarity per iteration (higher is better), or another guidance's loss (log scale).
+
+    Parameters
+    ----------
+    history : list of dict
+        ``iteration``, ``loss``, ``similarity`` per iteration.
+    guidance : str
+        ``"clip"`` plots the similarity and titles the figure with ``prompt``.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    clip = guidance == "clip"
+    title = prompt if clip else f"{guidance} guidance (image-space loss)"
     fig, ax = plt.subplots(figsize=(6, 3.5))
-    if result.history:
-        it = np.array([h["iteration"] for h in result.history])
+    if history:
+        it = np.array([h["iteration"] for h in history])
         # CLIP: similarity, higher is better; other guidances: their loss, on a log scale
-        y = np.array([h["similarity"] if clip else h["loss"] for h in result.history])
+        y = np.array([h["similarity"] if clip else h["loss"] for h in history])
         ax.plot(it, y, lw=0.6, alpha=0.5, label="per iteration")
         window = max(1, len(y) // 50)
         if window > 1:
@@ -245,7 +316,7 @@ def _write_figures(run_dir: Path, result, highlighter) -> None:
     ax.set_ylabel("CLIP similarity" if clip else "loss")
     ax.set_title(title, fontsize=9)
     ax.grid(alpha=0.3)
-    save_figure(run_dir / "loss.png", fig)
+    save_figure(path, fig)
 
 
 def load_run(run_dir: str | os.PathLike) -> HighlightedMesh:
@@ -253,6 +324,10 @@ def load_run(run_dir: str | os.PathLike) -> HighlightedMesh:
     run_dir = Path(run_dir)
     if not run_dir.is_dir():
         raise InputError(f"{run_dir}: no such run directory")
+    if (run_dir / "run.json").is_file():
+        kind = run_kind(_read_json(run_dir / "run.json", "run record"))
+        if kind != "highlight":
+            raise InputError(f"{run_dir}: a {kind} run, not a highlight run (it has no region)")
     for name in ("probabilities.npy", "highlight.ply", "field.json", "field.safetensors"):
         if not (run_dir / name).is_file():
             raise InputError(f"{run_dir}: not a finished highlight run (no {name})")

@@ -1,0 +1,172 @@
+"""What a style field is optimised against.
+
+A style guidance turns one iteration's renders (coloured, and gray renders
+of the displaced geometry) into a loss.
+
+:class:`StyleClipGuidance` is Text2Mesh's loss (Michel et al., CVPR 2022):
+``n_full`` full-image augmentations (random perspective) of the coloured
+renders, ``n_local`` local crops (random resized crop at 10 % of the area,
+then random perspective) of the coloured renders and ``n_geometry`` local
+crops of the gray renders (its "geoloss"); for each of these terms, the CLIP
+embeddings of the views are averaged and the loss adds minus the cosine
+with the prompt's embedding. All terms go through CLIP as one batch
+(9 x 5 = 45 images with the paper preset).
+
+:class:`StyleTargetGuidance` instead renders a known style (per-vertex
+colours and displacement) through the same cameras and uses an image-space
+loss, with no CLIP and no weights: it proves that field + renderer + views +
+optimiser recover a style from 2D images (the calibration of
+``benchmarks/bench_stylize.py`` and the tests).
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Protocol
+
+import numpy as np
+import torch
+
+from ..augment import random_perspective, random_resized_crops
+from ..guidance import ClipGuidance
+from .config import StyleAugmentConfig
+
+if TYPE_CHECKING:
+    from ..clip_model import ClipModel
+    from .render import ViewHits
+    from .stylizer import Stylizer
+
+
+class StyleGuidance(Protocol):
+    """Interface of a style guidance; ``prepare`` is called once before the loop."""
+
+    name: str
+    needs_colored: bool
+    needs_gray: bool
+
+    def prepare(self, stylizer: "Stylizer") -> None: ...
+
+    def loss(self, colored: torch.Tensor | None, gray: torch.Tensor | None, hits: list["ViewHits"],
+             generator: torch.Generator) -> tuple[torch.Tensor, float]:
+        """(loss to minimise, similarity to log) for renders (B, 3, R, R) of the views ``hits``."""
+        ...
+
+    def score_views(self, images: torch.Tensor) -> np.ndarray | None:
+        """Per-view score (B,) for primary-view selection, or None without a preference."""
+        ...
+
+
+class StyleClipGuidance(ClipGuidance):
+    """Text2Mesh's CLIP loss for one prompt (module docstring).
+
+    Parameters
+    ----------
+    clip : ClipModel
+    prompt : str
+        Used as CLIP's text as it is.
+    augment : StyleAugmentConfig
+    """
+
+    name = "clip"
+
+    def __init__(self, clip: "ClipModel", prompt: str, augment: StyleAugmentConfig):
+        super().__init__(clip, prompt, augment)
+        self.needs_colored = augment.n_full + augment.n_local > 0
+        self.needs_gray = augment.n_geometry > 0
+
+    def prepare(self, stylizer) -> None:
+        pass
+
+    def augmented(self, colored: torch.Tensor | None, gray: torch.Tensor | None,
+                  generator: torch.Generator) -> torch.Tensor:
+        """The images CLIP sees, term-major: (T * B, 3, R, R), T = n_full + n_local + n_geometry."""
+        a = self.augment
+        terms = []
+        for _ in range(a.n_full):
+            terms.append(random_perspective(colored, a, generator))
+        for source, count in ((colored, a.n_local), (gray, a.n_geometry)):
+            for _ in range(count):
+                crops = random_resized_crops(source, (a.crop_scale, a.crop_scale), a.crop_ratio, generator)
+                terms.append(random_perspective(crops, a, generator))
+        return torch.cat(terms)
+
+    def loss(self, colored, gray, hits, generator):
+        images = self.augmented(colored, gray, generator)
+        b = len(hits)
+        emb = self._embed(images)
+        mean = emb.view(-1, b, emb.shape[-1]).mean(dim=1)  # (T, D): one view-averaged embedding per term
+        cosines = (mean / mean.norm(dim=1, keepdim=True)) @ self.text
+        return -cosines.sum(), float(cosines.detach().mean())
+
+
+class StyleTargetGuidance:
+    """Fit the style field to a known style through the renderer (no CLIP).
+
+    Parameters
+    ----------
+    colors : (n, 3) array_like of float in [0, 1]
+        Target colour per vertex of the mesh being stylized.
+    displacement : (n,) array_like of float, optional
+        Target displacement along the vertex normal, in mesh units (default 0).
+    positions : (n, 3) array_like of float, optional
+        Or the target's displaced vertices (a styled mesh with the input's
+        vertices); the displacement is then their offset along the normal.
+
+    Examples
+    --------
+    >>> guidance = hl.StyleTargetGuidance(colors, displacement)           # doctest: +SKIP
+    >>> result = hl.stylize(mesh, prompt="target", guidance=guidance)      # doctest: +SKIP
+    """
+
+    name = "target"
+    needs_colored = True
+    needs_gray = True
+
+    def __init__(self, colors, displacement=None, positions=None):
+        from ..errors import InputError
+
+        self.target_colors = np.asarray(colors, dtype=np.float32)
+        if self.target_colors.ndim != 2 or self.target_colors.shape[1] != 3 or not np.all(
+                np.isfinite(self.target_colors)) or self.target_colors.min() < 0 or self.target_colors.max() > 1:
+            raise InputError("target colours must be (n, 3) values in [0, 1]")
+        if displacement is not None and positions is not None:
+            raise InputError("give the target displacement or the target positions, not both")
+        self.target_displacement = None if displacement is None else np.asarray(displacement, np.float64)
+        self.target_positions = None if positions is None else np.asarray(positions, np.float64)
+        self.renderer = None
+
+    def prepare(self, stylizer) -> None:
+        from ..errors import InputError
+        from .render import DisplacedRenderer
+
+        n = stylizer.mesh.n_vertices
+        if len(self.target_colors) != n:
+            raise InputError(f"target colours have {len(self.target_colors)} rows for a mesh of {n} vertices")
+        if self.target_positions is not None:
+            if self.target_positions.shape != (n, 3):
+                raise InputError(f"target positions must be ({n}, 3)")
+            offset = np.einsum("ij,ij->i", self.target_positions - stylizer.mesh.V, stylizer.normals)
+        else:
+            offset = np.zeros(n) if self.target_displacement is None else self.target_displacement
+            if offset.shape != (n,) or not np.all(np.isfinite(offset)):
+                raise InputError(f"target displacement must be {n} finite values")
+        r = stylizer.renderer
+        self.renderer = DisplacedRenderer(r.V, r.F, r.normals, r.render, r.device)
+        self.renderer.build_scene((offset * stylizer.normalizer.scale).astype(np.float32))
+        self.colors_t = torch.as_tensor(self.target_colors, device=r.device)
+        self.zero = torch.zeros(n, device=r.device)
+
+    @torch.no_grad()
+    def target_images(self, hits) -> tuple[torch.Tensor, torch.Tensor]:
+        """Coloured and gray renders (B, 3, R, R) of the target from the views of ``hits``."""
+        angles = np.stack([h.angles for h in hits])
+        target_hits = self.renderer.cast(angles)
+        displacement = torch.as_tensor(self.renderer.scene_displacement, device=self.zero.device)
+        return self.renderer.images(target_hits, displacement, self.colors_t, gray=True)
+
+    def loss(self, colored, gray, hits, generator):
+        target_colored, target_gray = self.target_images(hits)
+        mse = torch.mean((colored - target_colored) ** 2) + torch.mean((gray - target_gray) ** 2)
+        return mse, -float(mse.detach())
+
+    def score_views(self, images):
+        return None
