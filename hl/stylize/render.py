@@ -61,6 +61,8 @@ class ViewHits:
         Azimuth and elevation, radians.
     pixels : (k,) int64 tensor
         Covered pixels, row-major.
+    fid : (k,) int64 tensor
+        Face each pixel sees.
     faces : (k, 3) int64 tensor
         Vertex ids of the face each pixel sees.
     bary : (k, 3) float32 tensor
@@ -71,6 +73,7 @@ class ViewHits:
 
     angles: np.ndarray
     pixels: torch.Tensor
+    fid: torch.Tensor
     faces: torch.Tensor
     bary: torch.Tensor
     rays: torch.Tensor
@@ -126,7 +129,8 @@ class DisplacedRenderer:
             def t(a, dtype):
                 return torch.as_tensor(np.ascontiguousarray(a), dtype=dtype, device=self.device)
 
-            hits.append(ViewHits(np.array([azim, elev]), t(g.pixels, torch.int64), t(self.F[g.fid], torch.int64),
+            hits.append(ViewHits(np.array([azim, elev]), t(g.pixels, torch.int64), t(g.fid, torch.int64),
+                                 t(self.F[g.fid], torch.int64),
                                  t(g.bary, torch.float32), t(rays, torch.float32)))
         return hits
 

@@ -96,3 +96,26 @@ def test_augment_batch_is_copy_major_and_repeatable():
     reference = torchvision_random_perspective(images.repeat(3, 1, 1, 1), config, torch.Generator().manual_seed(5))
     assert torch.allclose(a, reference, atol=1e-5)
     assert torch.equal(augment_batch(images, AugmentConfig(n_augments=0), torch.Generator()), images)
+
+
+def test_random_resized_crop_is_torchvisions():
+    """Same generator state -> torchvision's box; same box -> torchvision's pixels; gradients flow."""
+    import torchvision.transforms as T
+    import torchvision.transforms.functional as TF
+
+    from hl.augment import random_resized_crop_box, random_resized_crops, resized_crop
+
+    image = torch.rand(1, 3, 224, 224)
+    for seed in range(20):
+        for scale, ratio in (((0.1, 0.1), (3 / 4, 4 / 3)), ((0.05, 0.9), (0.5, 2.0)), ((1.0, 1.0), (3 / 4, 4 / 3))):
+            torch.manual_seed(seed)
+            expected = T.RandomResizedCrop.get_params(image, scale=scale, ratio=ratio)
+            box = random_resized_crop_box(224, 224, scale, ratio, torch.Generator().manual_seed(seed))
+            assert box == tuple(expected)
+            assert torch.equal(resized_crop(image, box, 224), TF.resized_crop(image, *box, [224, 224], antialias=True))
+    x = torch.rand(3, 3, 64, 64, requires_grad=True)
+    out = random_resized_crops(x, (0.1, 0.1), (3 / 4, 4 / 3), torch.Generator().manual_seed(0))
+    assert out.shape == x.shape
+    out.sum().backward()
+    per_image = (x.grad != 0).flatten(1).float().mean(dim=1)
+    assert ((per_image > 0.05) & (per_image < 0.3)).all()  # each image's gradient covers about its 10 % crop
