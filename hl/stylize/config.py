@@ -57,8 +57,13 @@ class StyleRenderConfig:
     gray: float = 0.5
     """Colour of the geometry-only renders (Text2Mesh's 0.5), and of the field before it learns."""
     ambient: float = 0.4
-    """Shading = ambient + diffuse * |cos(face normal of the displaced surface, view ray)|."""
+    """Shading = ambient + diffuse * |cos(face normal of the displaced surface, light)|."""
     diffuse: float = 0.6
+    light: tuple[float, float] = (math.pi / 4, math.pi / 6)
+    """Direction of the light, fixed to the camera: angles (to the right, up) in radians away from the
+    view direction. Off the view axis, as Text2Mesh's camera-fixed light (45 degrees to the right):
+    under a head light, (0, 0), a bump and a dent look the same and a face seen head-on shades the
+    same whatever its small tilt, so relief gets no signal."""
     backend: str = "auto"
     """Ray caster: 'embree' (embreex), 'torch' (the z-buffer reference), or 'auto'."""
     raster_every: int = 1
@@ -196,6 +201,8 @@ class StyleConfig:
             (r.backend in ("auto", "embree", "torch"), "render backend must be auto, embree or torch"),
             (_is_rgb(r.background) and 0 <= r.gray <= 1, "colours must lie in [0, 1]"),
             (r.ambient >= 0 and r.diffuse >= 0, "ambient and diffuse must be >= 0"),
+            (len(r.light) == 2 and all(abs(a) < math.pi / 2 for a in r.light),
+             "light angles must lie in (-pi/2, pi/2)"),
             (r.raster_every >= 1, "raster interval must be >= 1"),
             (1 <= f.width <= 8192 and 0 <= f.depth <= 64 and 0 <= f.branch_depth <= 64,
              "field width/depth out of range"),

@@ -110,6 +110,15 @@ class StyleTargetGuidance:
     positions : (n, 3) array_like of float, optional
         Or the target's displaced vertices (a styled mesh with the input's
         vertices); the displacement is then their offset along the normal.
+    decouple : bool
+        The coloured term's gradient reaches the colours only, the gray
+        term's the displacement (default). Coupled, the colour term also
+        pulls the relief to darken or brighten pixels whose colour is not
+        yet right (the albedo / shading ambiguity), which early in a fit
+        moves the displacement away from the target.
+
+    The loss is the mean squared difference of the coloured renders plus
+    that of the gray renders.
 
     Examples
     --------
@@ -121,9 +130,10 @@ class StyleTargetGuidance:
     needs_colored = True
     needs_gray = True
 
-    def __init__(self, colors, displacement=None, positions=None):
+    def __init__(self, colors, displacement=None, positions=None, decouple: bool = True):
         from ..errors import InputError
 
+        self.decouple = bool(decouple)
         self.target_colors = np.asarray(colors, dtype=np.float32)
         if self.target_colors.ndim != 2 or self.target_colors.shape[1] != 3 or not np.all(
                 np.isfinite(self.target_colors)) or self.target_colors.min() < 0 or self.target_colors.max() > 1:

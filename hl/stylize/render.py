@@ -11,9 +11,11 @@ bank of pre-rasterised views does not apply. Each iteration:
    a rebuild is a new scene);
 2. **deferred shading** (differentiable, torch): per pixel, the colour is the
    barycentric mix of the hit face's vertex colours, and the shade is
-   ``ambient + diffuse * |n . ray|`` with ``n`` the normal of the hit face
-   *of the current displaced positions*, so gradients reach the colours and,
-   through the positions, the displacement.
+   ``ambient + diffuse * |n . l|`` with ``n`` the normal of the hit face
+   *of the current displaced positions* and ``l`` a camera-fixed light off
+   the view axis (``render.light``; (0, 0) gives hl's head light, ``l`` = the
+   ray), so gradients reach the colours and, through the positions, the
+   displacement.
 
 What is differentiated: pixel colours w.r.t. vertex colours, and shading
 w.r.t. vertex positions (hence displacement) of the faces seen. What is not:
@@ -25,6 +27,7 @@ the displaced mesh.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -68,7 +71,7 @@ class ViewHits:
     bary : (k, 3) float32 tensor
         Barycentric coordinates of the hit.
     rays : (k, 3) float32 tensor
-        Unit ray directions.
+        Unit ray directions (or, with a light off the view axis, the light's direction).
     """
 
     angles: np.ndarray
@@ -124,7 +127,8 @@ class DisplacedRenderer:
         for azim, elev in np.asarray(angles, np.float64).reshape(-1, 2):
             camera = camera_from_view(float(azim), float(elev), r.radius, r.fov)
             g = self.rasterizer(camera, r.resolution)
-            rays = camera.ray_directions(r.resolution)[g.pixels]
+            rays = np.broadcast_to(self.light_direction(camera), (len(g.pixels), 3)) if any(r.light) else \
+                camera.ray_directions(r.resolution)[g.pixels]
 
             def t(a, dtype):
                 return torch.as_tensor(np.ascontiguousarray(a), dtype=dtype, device=self.device)
@@ -134,8 +138,15 @@ class DisplacedRenderer:
                                  t(g.bary, torch.float32), t(rays, torch.float32)))
         return hits
 
+    def light_direction(self, camera) -> np.ndarray:
+        """Unit direction (3,) of the camera-fixed light: ``render.light`` angles to the right and up of the view."""
+        right, up = self.render.light
+        d = (math.cos(up) * math.cos(right) * camera.forward + math.cos(up) * math.sin(right) * camera.right
+             + math.sin(up) * camera.up)
+        return d / np.linalg.norm(d)
+
     def shade(self, hits: list[ViewHits], positions: torch.Tensor) -> torch.Tensor:
-        """Per covered pixel of all views (K,) float32: head-light shade of the displaced face it sees."""
+        """Per covered pixel of all views (K,) float32: the shade of the displaced face it sees."""
         faces = torch.cat([h.faces for h in hits])
         rays = torch.cat([h.rays for h in hits])
         tri = positions.index_select(0, faces.reshape(-1)).view(-1, 3, 3)
@@ -158,8 +169,11 @@ class DisplacedRenderer:
         return planes.view(3, b, size, size).transpose(0, 1).contiguous()
 
     def images(self, hits: list[ViewHits], displacement: torch.Tensor, vertex_colors: torch.Tensor | None,
-               gray: bool) -> tuple[torch.Tensor | None, torch.Tensor | None]:
+               gray: bool, detach_shading: bool = False) -> tuple[torch.Tensor | None, torch.Tensor | None]:
         """Coloured renders (with ``vertex_colors`` (n, 3)) and gray renders (``gray``) of the displaced mesh.
+
+        ``detach_shading``: the coloured renders' gradient reaches the colours only (the gray renders'
+        still reaches the displacement), so colour and relief are fitted from separate terms.
 
         Returns
         -------
@@ -169,7 +183,8 @@ class DisplacedRenderer:
         shade = self.shade(hits, self.positions(displacement))
         colored = None
         if vertex_colors is not None:
-            colored = self.compose(hits, shade[:, None] * self.colors(hits, vertex_colors))
+            lit = shade.detach() if detach_shading else shade
+            colored = self.compose(hits, lit[:, None] * self.colors(hits, vertex_colors))
         geometry = None
         if gray:
             geometry = self.compose(hits, (shade * self.render.gray)[:, None].expand(-1, 3))

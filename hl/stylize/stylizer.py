@@ -250,7 +250,7 @@ class Stylizer:
             self.renderer.build_scene(displacement.detach().cpu().numpy())
         hits = self.renderer.cast(angles)
         colored, gray = self.renderer.images(hits, displacement, colors if self.guidance.needs_colored else None,
-                                             self.guidance.needs_gray)
+                                             self.guidance.needs_gray, getattr(self.guidance, "decouple", False))
         return colored, gray, hits
 
     def step(self, mlp: StyleMLP, optimizer, generator: torch.Generator, iteration: int) -> tuple[float, float]:

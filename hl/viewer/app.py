@@ -24,7 +24,7 @@ from ..errors import InputError
 from ..highlighted_mesh import highlighted_share
 from .colors import MODE_LABELS
 from .export import export_mask, mask_of
-from .items import RUN, SEGMENTATION, Item, load_item
+from .items import RUN, SEGMENTATION, STYLE, Item, load_item
 from .live import Watcher
 from .refine_job import RefineJob
 from .scene import SPACING, ItemScene
@@ -457,6 +457,9 @@ class Viewer:
             self._build_camera_folder(item)
         if item.kind == SEGMENTATION:
             self._build_parts_folder(item)
+        if item.kind == STYLE:
+            self._build_run_folder(item)
+            self._build_style_folder(item)
         if item.kind == RUN:
             self._build_refine_folder()
         if item.p is not None:
@@ -473,6 +476,24 @@ class Viewer:
                                           title="loss", aspect=2.0, visible=False)
             with gui.add_folder("Configuration", expand_by_default=False):
                 h["run_config"] = gui.add_markdown("")
+
+    def _build_style_folder(self, item: Item) -> None:
+        """A stylize run: a toggle between the style (colours on the displaced geometry) and the input."""
+        gui, h = self.server.gui, self._h
+        scene = self.scenes[self.active]
+        with gui.add_folder("Style") as folder:
+            self._item_gui.append(folder)
+            h["style_input"] = gui.add_checkbox("Show the input", scene.show_input,
+                                                hint="the input mesh, undisplaced and gray, instead of the style")
+            h["style_info"] = gui.add_markdown("the run has not written its styled mesh yet"
+                                               if item.colors is None else "")
+
+        def toggle(_):
+            with self._lock:
+                scene.show_input = bool(h["style_input"].value)
+                self._recolor(self.active)
+
+        h["style_input"].on_update(toggle)
 
     def _build_snapshot_folder(self, item: Item) -> None:
         gui, h = self.server.gui, self._h
@@ -646,7 +667,8 @@ def _light(scene) -> None:
     scene.configure_environment_map("warehouse", environment_intensity=0.5)
 
 
-_ITEM_KEYS = ("run_", "snap_", "cam_", "click", "undo", "clear", "iterations", "refine", "progress", "export_")
+_ITEM_KEYS = ("run_", "snap_", "cam_", "click", "undo", "clear", "iterations", "refine", "progress", "export_",
+              "style_")
 
 
 def run_cameras_of(item: Item):

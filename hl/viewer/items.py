@@ -35,6 +35,8 @@ log = logging.getLogger("hl")
 RUN = "run"
 SEGMENTATION = "segmentation"
 MESH = "mesh"
+#: A run of ``hl stylize``: its styled mesh (colours on the displaced geometry) and the input beside it.
+STYLE = "stylize"
 
 #: Files whose change means a run has moved on (polled by :mod:`hl.viewer.live`).
 RUN_WATCHED = ("run.json", "checkpoint.safetensors", "probabilities.npy", "log.csv")
@@ -78,6 +80,10 @@ class Item:
     label_colors : (K, 3) uint8
     label_share : (K,) float64
         Area share per class.
+    colors : (n, 3) uint8 or None
+        A stylize run's colour per vertex (``V`` is then its displaced geometry).
+    input_V : (n, 3) float64 or None
+        A stylize run's input vertices (the geometry before the displacement).
     """
 
     path: Path
@@ -98,6 +104,8 @@ class Item:
     label_names: list = field(default_factory=list)
     label_colors: np.ndarray | None = None
     label_share: np.ndarray | None = None
+    colors: np.ndarray | None = None
+    input_V: np.ndarray | None = None
 
     @property
     def status(self) -> str | None:
@@ -107,7 +115,7 @@ class Item:
     @property
     def running(self) -> bool:
         """True while the optimisation has not written its final outputs."""
-        return self.kind == RUN and self.status == "running"
+        return self.kind in (RUN, STYLE) and self.status == "running"
 
     @property
     def total_iterations(self) -> int | None:
@@ -139,6 +147,10 @@ def load_item(path: str | os.PathLike, probabilities: str | os.PathLike | None =
         if probabilities is not None:
             raise InputError(f"{path}: --probabilities goes with a mesh file, not a folder")
         if (path / "config.json").is_file() and (path / "run.json").is_file():
+            from ..run_dir import run_kind
+
+            if run_kind(_read_json(path / "run.json", "run record")) == STYLE:
+                return read_stylize_run(path)
             return read_run(path)
         if (path / "labels.json").is_file() and (path / "labels.npy").is_file():
             return read_segmentation(path)
@@ -265,6 +277,33 @@ def read_run(run_dir: Path) -> Item:
             item.snapshots = [s for s in state.snapshots if s[0] < item.iteration]
     if item.p is not None and (not item.snapshots or item.snapshots[-1][0] != item.iteration):
         item.snapshots.append((item.iteration, item.p))
+    return item
+
+
+def read_stylize_run(run_dir: Path) -> Item:
+    """A stylize run directory: its styled mesh and colours once written (else the input, gray), the input's
+    vertices (for the toggle), the loss history, prompt and configuration."""
+    from ..mesh import load_mesh
+    from ..stylize.config import style_config_from_dict
+
+    config_dict = _read_json(run_dir / "config.json", "run configuration")
+    config = style_config_from_dict(config_dict).validate()
+    record = _read_json(run_dir / "run.json", "run record")
+    source = record.get("mesh")
+    if not isinstance(source, str) or not Path(source).is_file():
+        raise InputError(f"{run_dir}: its input mesh {source} is gone (the viewer shows it beside the style)")
+    mesh = load_mesh(source)
+    item = Item(run_dir, run_dir.name, STYLE, mesh.V, mesh.F, up=config.up, config=config_dict, record=record,
+                prompt=config.prompt, guidance=record.get("guidance"), input_V=mesh.V)
+    if (run_dir / "styled.ply").is_file() and (run_dir / "colors.npy").is_file():
+        from ..stylize.outputs import load_stylize_run
+
+        styled = load_stylize_run(run_dir)
+        if styled["V"].shape != mesh.V.shape or not np.array_equal(styled["F"], mesh.F):
+            raise InputError(f"{run_dir}: styled.ply does not have its input mesh's vertices and faces")
+        item.V, item.colors = styled["V"], np.round(np.clip(styled["colors"], 0, 1) * 255).astype(np.uint8)
+        item.iteration = int(record.get("iterations_done", 0) or 0)
+        item.history = _read_log(run_dir / "log.csv")
     return item
 
 

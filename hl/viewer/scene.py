@@ -13,7 +13,7 @@ import numpy as np
 from ..normalize import Normalizer
 from .cameras import run_cameras
 from .colors import gray, mesh_glb, vertex_colors
-from .items import SEGMENTATION, Item
+from .items import SEGMENTATION, STYLE, Item
 from .picking import Pick, Picker
 
 #: Distance between the centres of items shown side by side (each fills the unit sphere).
@@ -43,6 +43,8 @@ class ItemScene:
         self.part_nodes: list = []
         self._picker: Picker | None = None
         self.item: Item | None = None
+        #: A stylize run: show its input (geometry and gray) instead of the style.
+        self.show_input = False
         self.set_item(item)
 
     # -- content -------------------------------------------------------------------------------
@@ -51,7 +53,10 @@ class ItemScene:
         """(Re)build the geometry-dependent nodes for ``item`` (a new version of a run, or another item)."""
         same_cameras = self.item is not None and self.item.config == item.config
         self.item = item
-        self.U = Normalizer.fit(item.V, item.up).to_unit(item.V)
+        # a stylize run in the input's frame, so that the style and the input overlay when toggled
+        frame = Normalizer.fit(item.V if item.input_V is None else item.input_V, item.up)
+        self.U = frame.to_unit(item.V)
+        self.U_input = None if item.input_V is None else frame.to_unit(item.input_V)
         self._picker = None
         for node in self.part_nodes:
             if node is not None:
@@ -66,8 +71,14 @@ class ItemScene:
         """Colour the mesh by ``p`` (None: plain gray) in display ``mode``; segmentations keep their parts."""
         if self.item.kind == SEGMENTATION:
             return
-        colors = gray(len(self.U)) if p is None else vertex_colors(p, mode, threshold)
-        self.scene.add_glb(f"{self.root}/mesh", mesh_glb(self.U, self.item.F, colors),
+        U = self.U
+        if self.item.kind == STYLE:  # the style's colours on its displaced geometry, or the input
+            styled = self.item.colors is not None and not self.show_input
+            U = self.U if styled else self.U_input
+            colors = self.item.colors if styled else gray(len(U))
+        else:
+            colors = gray(len(self.U)) if p is None else vertex_colors(p, mode, threshold)
+        self.scene.add_glb(f"{self.root}/mesh", mesh_glb(U, self.item.F, colors),
                            cast_shadow=False, receive_shadow=False)
 
     def _add_parts(self) -> None:
