@@ -118,7 +118,11 @@ class StyleTargetGuidance:
         moves the displacement away from the target.
 
     The loss is the mean squared difference of the coloured renders plus
-    that of the gray renders.
+    that of the gray renders, on the pixels where both the fit and the
+    target see the mesh: silhouettes are not differentiated (see
+    :mod:`hl.stylize.render`), and a pixel that only the fit covers would
+    otherwise pull its colour and relief towards the white background
+    without end.
 
     Examples
     --------
@@ -166,17 +170,27 @@ class StyleTargetGuidance:
         self.zero = torch.zeros(n, device=r.device)
 
     @torch.no_grad()
-    def target_images(self, hits) -> tuple[torch.Tensor, torch.Tensor]:
-        """Coloured and gray renders (B, 3, R, R) of the target from the views of ``hits``."""
+    def target_images(self, hits) -> tuple[torch.Tensor, torch.Tensor, list]:
+        """Coloured and gray renders (B, 3, R, R) of the target from the views of ``hits``, and its hits."""
         angles = np.stack([h.angles for h in hits])
         target_hits = self.renderer.cast(angles)
         displacement = torch.as_tensor(self.renderer.scene_displacement, device=self.zero.device)
-        return self.renderer.images(target_hits, displacement, self.colors_t, gray=True)
+        colored, gray = self.renderer.images(target_hits, displacement, self.colors_t, gray=True)
+        return colored, gray, target_hits
 
     def loss(self, colored, gray, hits, generator):
-        target_colored, target_gray = self.target_images(hits)
-        mse = torch.mean((colored - target_colored) ** 2) + torch.mean((gray - target_gray) ** 2)
+        target_colored, target_gray, target_hits = self.target_images(hits)
+        both = self._covered(hits) * self._covered(target_hits)
+        mse = torch.mean((colored - target_colored) ** 2 * both) + torch.mean((gray - target_gray) ** 2 * both)
         return mse, -float(mse.detach())
+
+    def _covered(self, hits) -> torch.Tensor:
+        """(B, 1, R, R) float32: 1 where a view's pixel sees the mesh."""
+        size = self.renderer.render.resolution
+        mask = torch.zeros(len(hits), size * size, device=self.zero.device)
+        for i, h in enumerate(hits):
+            mask[i, h.pixels] = 1.0
+        return mask.view(len(hits), 1, size, size)
 
     def score_views(self, images):
         return None
