@@ -170,5 +170,41 @@ def random_resized_crops(images: torch.Tensor, scale: tuple[float, float], ratio
     """Each image (B, C, H, W) cropped at its own random box (:func:`random_resized_crop_box`) and resized
     back to (H, W): torchvision's ``RandomResizedCrop((H, W), scale, ratio)``, one draw per image, in order."""
     _, _, h, w = images.shape
-    return torch.cat([resized_crop(images[i:i + 1], random_resized_crop_box(h, w, scale, ratio, generator), (h, w))
-                      for i in range(len(images))])
+    boxes = [random_resized_crop_box(h, w, scale, ratio, generator) for _ in range(len(images))]
+    return resized_crops(images, boxes, (h, w))
+
+
+def resized_crops(images: torch.Tensor, boxes: list, size: tuple[int, int]) -> torch.Tensor:
+    """:func:`resized_crop` of each image (B, C, H, W) at its own box, as one ``grid_sample`` where it can.
+
+    A crop no larger than ``size`` is upsampled, where the antialiased and the
+    plain bilinear resize agree; its sampling grid is exactly the resize's
+    (source ``(j + 0.5) * w / W - 0.5`` inside the crop, clamped to its edge
+    pixels), so all such crops of an iteration go through one batched
+    ``grid_sample`` (same values as torchvision's to float rounding). Larger
+    crops take :func:`resized_crop` one by one.
+    """
+    b, _, in_h, in_w = images.shape
+    out_h, out_w = size
+    up = [i for i, (_, _, h, w) in enumerate(boxes) if h <= out_h and w <= out_w]
+    out = [None] * b
+    for i in set(range(b)) - set(up):
+        out[i] = resized_crop(images[i:i + 1], boxes[i], size)
+    if up:
+        dev, dtype = images.device, images.dtype
+        t = torch.tensor([boxes[i] for i in up], dtype=torch.float64)  # (U, 4): top, left, h, w
+        j = torch.arange(out_w, dtype=torch.float64)
+        k = torch.arange(out_h, dtype=torch.float64)
+        x = t[:, 1:2] + torch.minimum(torch.clamp((j[None] + 0.5) * t[:, 3:4] / out_w - 0.5, min=0), t[:, 3:4] - 1)
+        y = t[:, 0:1] + torch.minimum(torch.clamp((k[None] + 0.5) * t[:, 2:3] / out_h - 0.5, min=0), t[:, 2:3] - 1)
+        gx = ((x + 0.5) / in_w * 2 - 1)[:, None, :].expand(-1, out_h, -1)
+        gy = ((y + 0.5) / in_h * 2 - 1)[:, :, None].expand(-1, -1, out_w)
+        grid = torch.stack([gx, gy], dim=-1).to(dev, dtype)
+        index = torch.tensor(up, device=dev)
+        sampled = nnf.grid_sample(images.index_select(0, index), grid, mode="bilinear", padding_mode="border",
+                                  align_corners=False)
+        if len(up) == b:
+            return sampled
+        for n, i in enumerate(up):
+            out[i] = sampled[n:n + 1]
+    return torch.cat(out)

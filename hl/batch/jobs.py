@@ -10,6 +10,10 @@ Columns (a CSV header, or the keys of each JSON object):
     One region to highlight (a ``highlight`` job), or several, separated by
     ``;`` (a ``regions`` job: one highlight per region and then the graph cut,
     as ``hl-segment --regions`` does). In JSONL ``regions`` may be a list.
+``prompt`` (instead of ``object`` and ``region``)
+    A ``stylize`` job: ``hl stylize MESH --prompt PROMPT`` (``object`` is then
+    optional); with ``within``, a highlight run directory of the same mesh or
+    a probabilities ``.npy`` file, only inside that region.
 ``id`` (optional)
     The job's folder under ROOT (default ``<mesh name>-<region(s)>``).
 ``seed``, ``iterations``, ``preset``, ``clip``, ``up``, ``primary_view`` (optional)
@@ -33,14 +37,14 @@ import csv
 import difflib
 import json
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..config import HighlightConfig
 from ..errors import InputError
 
-COLUMNS = ("id", "mesh", "object", "region", "regions", "seed", "iterations", "preset", "clip", "up",
-           "primary_view", "truth", "truth_label")
+COLUMNS = ("id", "mesh", "object", "region", "regions", "prompt", "within", "seed", "iterations", "preset", "clip",
+           "up", "primary_view", "truth", "truth_label")
 #: Separates the items of ``regions`` and ``truth_label`` in a CSV cell.
 LIST_SEPARATOR = ";"
 #: File names that ``hl batch`` writes into ROOT itself, so no job may be called that.
@@ -61,7 +65,8 @@ class Job:
     id : str
         Name of the job's folder under ROOT.
     kind : str
-        ``"highlight"`` (one region) or ``"regions"`` (several, then the graph cut).
+        ``"highlight"`` (one region), ``"regions"`` (several, then the graph cut) or
+        ``"stylize"`` (a prompt).
     mesh : Path
         Absolute path of the mesh file.
     object : str
@@ -73,6 +78,9 @@ class Job:
         Ground-truth label file.
     truth_labels : list of int or None
         Ground-truth part id per region.
+    extra : dict
+        Kind-specific settings, JSON-ready, handed to the worker (a ``stylize`` job's
+        ``prompt``, its explicit ``iterations`` and ``preset``, and ``within``).
     """
 
     row: int
@@ -84,6 +92,7 @@ class Job:
     config: HighlightConfig
     truth: Path | None = None
     truth_labels: list | None = None
+    extra: dict = field(default_factory=dict)
 
 
 def read_rows(path: Path) -> list[tuple[int, dict]]:
@@ -255,9 +264,13 @@ def _job(row: int, cells: dict, base: Path, defaults: argparse.Namespace, truth_
     from .kinds import get_kind
     from .scoring import label_id, read_labels
 
+    if "prompt" in cells:
+        return _stylize_job(row, cells, base, defaults)
+    if "within" in cells:
+        raise InputError("within goes with prompt (a stylize job inside a region)")
     for column in ("mesh", "object"):
         if column not in cells:
-            raise InputError(f"no {column} (every job needs a mesh and an object)")
+            raise InputError(f"no {column} (every job needs a mesh and an object, or a mesh and a prompt)")
     if ("region" in cells) == ("regions" in cells):
         raise InputError("give either region (one highlight) or regions (several, then the graph cut), not "
                          + ("both" if "region" in cells else "neither"))
@@ -283,6 +296,38 @@ def _job(row: int, cells: dict, base: Path, defaults: argparse.Namespace, truth_
                              f"separated by '{LIST_SEPARATOR}')")
         job.truth_labels = [label_id(w, job.truth) for w in wanted]
     get_kind(kind).check(job)
+    return job
+
+
+def _stylize_job(row: int, cells: dict, base: Path, defaults: argparse.Namespace) -> Job:
+    """A row with ``prompt``: ``hl stylize MESH --prompt PROMPT [--within RUN|FILE]``."""
+    from .kinds import get_kind
+
+    for column in ("region", "regions", "truth", "truth_label"):
+        if column in cells:
+            raise InputError(f"{column} does not go with prompt (a stylize job; its region, if any, is 'within')")
+    if "mesh" not in cells:
+        raise InputError("no mesh (every job needs a mesh)")
+    mesh = _mesh_file(cells["mesh"], base)
+    prompt = _text(cells["prompt"], "prompt")
+    if not prompt:
+        raise InputError("prompt is empty")
+    object = _text(cells["object"], "object") if "object" in cells else "object"
+    preset = _text(cells["preset"], "preset") if "preset" in cells else None
+    options = copy.copy(defaults)
+    options.preset = "paper"  # the highlight presets do not apply; the stylize preset goes in extra
+    config = _config(options, {k: v for k, v in cells.items() if k != "preset"}, object, "region")
+    iterations = _integer(cells["iterations"], "iterations") if "iterations" in cells else defaults.iterations
+    extra = {"prompt": prompt, "iterations": iterations, "preset": preset or "paper", "within": None}
+    if "within" in cells:
+        within = Path(_text(cells["within"], "within")).expanduser()
+        within = (within if within.is_absolute() else base / within).resolve()
+        if not within.exists():
+            raise InputError(f"within {within}: no such run directory or file")
+        extra["within"] = str(within)
+    job_id = _check_id(_text(cells["id"], "id") if "id" in cells else default_id(mesh, [prompt]))
+    job = Job(row, job_id, "stylize", mesh, object, [], config, extra=extra)
+    get_kind("stylize").check(job)
     return job
 
 

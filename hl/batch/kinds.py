@@ -9,15 +9,16 @@ way a third-party package would::
     [project.entry-points."hl.batch_jobs"]
     highlight = "hl.batch.highlight_job:HIGHLIGHT"
     regions = "segmentation.batch_job:REGIONS"
+    stylize = "hl.batch.stylize_job:STYLIZE"
 
 so that ``hl`` runs ``regions`` jobs without importing ``segmentation``.
 A row with ``region`` is a ``highlight`` job, a row with ``regions`` a
-``regions`` job.
+``regions`` job, a row with ``prompt`` a ``stylize`` job.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import lru_cache
 from importlib.metadata import entry_points
 from pathlib import Path
@@ -55,6 +56,9 @@ class Work:
     stop_requested : callable () -> bool
         True once the driver asked the job to stop (check between stages;
         the optimisation loop itself is told through its signal handler).
+    extra : dict
+        The job's kind-specific settings (:attr:`hl.batch.jobs.Job.extra`); files it names
+        arrive as bytes in ``extra_files`` ({name: bytes}).
     """
 
     mesh: Path
@@ -65,6 +69,8 @@ class Work:
     object: str
     regions: list
     stop_requested: Callable[[], bool]
+    extra: dict = field(default_factory=dict)
+    extra_files: dict = field(default_factory=dict)
 
 
 def _no_check(job: "Job") -> None:
@@ -97,6 +103,9 @@ class JobKind:
         Driver, before any work: kind-specific validation (raise InputError).
     labelling : callable(Path) -> (face labels (m,), vertex labels (n,), names), optional
         A finished folder's segmentation, for kinds that make one (scored per class too).
+    files : callable(Job) -> dict of str -> bytes, optional
+        Driver: files of the driver's machine the job needs besides its mesh (no shared
+        file system), handed to the worker as ``Work.extra_files``.
     """
 
     name: str
@@ -106,6 +115,7 @@ class JobKind:
     probabilities: Callable[[Path], dict]
     check: Callable[["Job"], None] = _no_check
     labelling: Callable[[Path], tuple] | None = None
+    files: Callable[["Job"], dict] | None = None
 
 
 @lru_cache(maxsize=1)

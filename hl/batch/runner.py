@@ -164,9 +164,13 @@ def _make_engine(options: BatchOptions, workers: int, gpus: list):
 def _payload(job, action: str, store: Store, root_display: str) -> dict:
     from ..config import config_to_dict
 
+    from .kinds import get_kind
+
+    kind = get_kind(job.kind)
     return {"id": job.id, "kind": job.kind, "mesh_name": job.mesh.name, "mesh_source": str(job.mesh),
             "out_source": str(Path(root_display) / job.id), "config": config_to_dict(job.config),
-            "object": job.object, "regions": list(job.regions),
+            "object": job.object, "regions": list(job.regions), "extra": dict(job.extra),
+            "extra_files": kind.files(job) if kind.files is not None else {},
             "previous": store.previous_files(job.id) if action == "resume" else {}}
 
 
@@ -297,7 +301,8 @@ def _print_plan(jobs, actions: dict, description: str, options: BatchOptions, jo
                                                                        if options.dry_run else ""))
     if options.dry_run:
         rows = [{"row": j.row, "id": j.id, "kind": j.kind, "mesh": j.mesh.name, "object": j.object,
-                 "region(s)": "; ".join(j.regions), "seed": j.config.optim.seed,
+                 "region(s)": "; ".join(j.regions) or f"prompt: {j.extra.get('prompt', '')}",
+                 "seed": j.config.optim.seed,
                  "iterations": j.config.optim.iterations, "clip": j.config.clip, "action": actions[j.id][0]}
                 for j in jobs]
         print(format_table(rows))

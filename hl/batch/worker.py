@@ -154,7 +154,8 @@ def execute(payload: dict, mesh: bytes, relay: StopRelay | None = None) -> dict:
     payload : dict
         ``id``, ``kind``, ``mesh_name``, ``mesh_source``, ``out_source``,
         ``config`` (:func:`hl.config.config_to_dict`), ``object``,
-        ``regions``, ``previous`` ({relative path: bytes} of an interrupted
+        ``regions``, ``extra`` and ``extra_files`` (kind-specific settings and
+        files), ``previous`` ({relative path: bytes} of an interrupted
         attempt, or {}).
     mesh : bytes
         The mesh file.
@@ -191,7 +192,8 @@ def execute(payload: dict, mesh: bytes, relay: StopRelay | None = None) -> dict:
                 config = config_from_dict(payload["config"]).validate()
                 work = Work(mesh_path, payload["mesh_source"], out, payload["out_source"], config,
                             payload["object"], list(payload["regions"]),
-                            stop_requested=lambda: relay is not None and relay.requested > 0)
+                            stop_requested=lambda: relay is not None and relay.requested > 0,
+                            extra=dict(payload.get("extra") or {}), extra_files=dict(payload.get("extra_files") or {}))
                 get_kind(payload["kind"]).run(work)
                 outcome["status"] = "done"
             except KeyboardInterrupt:  # hl.Interrupted: stopped after an iteration, checkpoint written

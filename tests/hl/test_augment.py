@@ -113,6 +113,15 @@ def test_random_resized_crop_is_torchvisions():
             box = random_resized_crop_box(224, 224, scale, ratio, torch.Generator().manual_seed(seed))
             assert box == tuple(expected)
             assert torch.equal(resized_crop(image, box, 224), TF.resized_crop(image, *box, [224, 224], antialias=True))
+    # all crops of a batch at once (one grid_sample): torchvision's values to float rounding, big crops too
+    batch = torch.rand(6, 3, 224, 224)
+    for scale in ((0.1, 0.1), (0.3, 1.0)):
+        generator = torch.Generator().manual_seed(4)
+        boxes = [random_resized_crop_box(224, 224, scale, (3 / 4, 4 / 3), generator) for _ in range(6)]
+        got = random_resized_crops(batch, scale, (3 / 4, 4 / 3), torch.Generator().manual_seed(4))
+        want = torch.cat([TF.resized_crop(batch[i:i + 1], *box, [224, 224], antialias=True)
+                          for i, box in enumerate(boxes)])
+        assert (got - want).abs().max() < 5e-5  # float32 rounding of the sampling positions
     x = torch.rand(3, 3, 64, 64, requires_grad=True)
     out = random_resized_crops(x, (0.1, 0.1), (3 / 4, 4 / 3), torch.Generator().manual_seed(0))
     assert out.shape == x.shape
