@@ -197,8 +197,8 @@ def boundary_distance(V: np.ndarray, F: np.ndarray, p: np.ndarray, threshold: fl
 
 def _add_arguments(parser) -> None:
     parser.add_argument("--style", required=True, metavar="STYLED",
-                        help="the stylized mesh: same vertices (Text2Mesh), another meshing of the same object, "
-                             "or a textured OBJ/GLB")
+                        help="the stylized mesh: same vertices (hl stylize's RUN/styled.ply, Text2Mesh), another "
+                             "meshing of the same object, or a textured OBJ/GLB")
     parser.add_argument("--soft", action="store_true", help="blend by p instead of thresholding")
     parser.add_argument("--feather", type=float, default=0.0, metavar="R",
                         help="soften the hard boundary over a width R (fraction of the bounding-box diagonal; "
@@ -215,7 +215,8 @@ def _apply(hm, args):
 
 PLUGIN = EditPlugin(
     name="style",
-    summary="keep a stylized version of the mesh (colours, displacement, texture) only in the region",
+    summary="keep a stylized version of the mesh (colours, displacement, texture; hl stylize makes one) only in "
+            "the region",
     add_arguments=_add_arguments,
     apply=_apply,
     description="Blend the input with a stylized version of it (--style STYLED: Text2Mesh's same-vertex output, "

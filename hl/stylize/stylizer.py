@@ -331,7 +331,7 @@ class Stylizer:
 
 def stylize(mesh, prompt: str | None = None, within=None, config: StyleConfig | None = None, guidance=None,
             run_dir: str | Path | None = None, progress=True, overwrite: bool = False, base_colors=None,
-            extra_formats=(), record: dict | None = None) -> Stylization:
+            extra_formats=(), record: dict | None = None, callback=None) -> Stylization:
     """Stylize ``mesh`` to match ``prompt``: Text2Mesh's method (colour + displacement along the normal).
 
     Parameters
@@ -361,10 +361,18 @@ def stylize(mesh, prompt: str | None = None, within=None, config: StyleConfig | 
         Also write ``styled.glb`` / ``styled.obj``.
     record : dict, optional
         Added to ``run.json`` (e.g. the highlight run that made the region).
+    callback : callable(done, total), optional
+        Called after each iteration (e.g. a progress display of another program).
 
     Returns
     -------
     Stylization
+
+    Raises
+    ------
+    Interrupted
+        On Ctrl-C / SIGTERM, after the current iteration; ``run_dir`` then holds the outputs so far
+        and a checkpoint that :func:`resume` continues from.
 
     Examples
     --------
@@ -396,7 +404,7 @@ def stylize(mesh, prompt: str | None = None, within=None, config: StyleConfig | 
         outputs.prepare(run_dir, overwrite=overwrite)
         outputs.write_start(run_dir, stylizer, p, extra_formats, record)
     try:
-        result = stylizer.run(run_dir)
+        result = stylizer.run(run_dir, callback=callback)
     except Interrupted as stopped:
         if run_dir is not None:
             outputs.write_outputs(run_dir, stopped.result, stylizer, complete=False)

@@ -126,3 +126,24 @@ def test_a_highlight_run_is_not_resumed_as_a_stylization(tmp_path, mesh_file, ca
                  "hl-tiny:random", "--iterations", "1", "--no-progress", "--bank-size", "4"]) == 0
     assert main(["stylize", "--resume", str(out)]) == 2
     assert "a highlight run, not a stylize run; continue it with: hl highlight --resume" in capsys.readouterr().err
+
+
+def test_ctrl_c_stops_after_the_iteration_saves_and_resumes_exactly(mesh_file, tmp_path):
+    import signal
+
+    straight = hl.stylize(mesh_file, config=_config(5), progress=False)
+
+    def press_ctrl_c(done, total):
+        if done == 2:
+            signal.raise_signal(signal.SIGINT)  # what a terminal's Ctrl-C does, mid-run
+
+    with pytest.raises(hl.Interrupted) as stopped:
+        hl.stylize(mesh_file, config=_config(5), progress=False, run_dir=tmp_path / "r", callback=press_ctrl_c)
+    assert stopped.value.result.iterations_done == 2
+    record = json.loads((tmp_path / "r" / "run.json").read_text())
+    assert record["status"] == "interrupted" and record["iterations_done"] == 2
+    assert (tmp_path / "r" / "styled.ply").is_file()  # the outputs so far
+    resumed = hl.stylize.resume(tmp_path / "r", progress=False)
+    assert np.array_equal(resumed.colors, straight.colors)
+    assert np.array_equal(resumed.displacement, straight.displacement)
+    assert json.loads((tmp_path / "r" / "run.json").read_text())["status"] == "complete"
