@@ -167,7 +167,7 @@ def run(args) -> int:
             if within is not None:
                 resolve_within(within, mesh)  # a foreign run or bad p stops here, before anything is written
             if "object" in sources:
-                within, record = _highlight_first(args, mesh, run_dir, config, progress), {}
+                within = _highlight_first(args, mesh, run_dir, config, progress)
                 record = {"within_run": str(run_dir / "highlight")}
                 config.within.source = f"highlight of '{args.region}' on '{args.object}' ({run_dir / 'highlight'})"
             result = stylize(mesh, within=within, config=config, run_dir=run_dir, progress=progress,

@@ -163,8 +163,9 @@ class Stylizer:
             index, weight = self.anchors.point_weights(self.V_unit.astype(np.float32))
             self.read_index = torch.as_tensor(index, device=self.device)
             self.read_weight = torch.as_tensor(weight, device=self.device)
-        t = lambda a: None if a is None else torch.as_tensor(a, dtype=torch.float32, device=self.device)  # noqa: E731
-        self.weights_t, self.base_t = t(self.weights), t(self.base_colors)
+        self.weights_t, self.base_t = (None if a is None else torch.as_tensor(a, dtype=torch.float32,
+                                                                              device=self.device)
+                                       for a in (self.weights, self.base_colors))
 
         if guidance is None:
             from ..clip_model import load_clip

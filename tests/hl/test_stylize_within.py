@@ -132,3 +132,16 @@ def test_bad_input_one_line_exit_2_nothing_written(files, tmp_path, capsys, case
     assert main(["stylize", *argv, "-o", str(out), *BASE]) == 2
     assert needle in _error(capsys)
     assert not out.exists()
+
+
+def test_object_and_region_highlight_first_then_stylize_inside(files, tmp_path):
+    out = tmp_path / "s"
+    assert main(["stylize", str(files["folder"] / "blob.ply"), "--prompt", "a hat made of straw", "--object", "blob",
+                 "--region", "hat", "--highlight-iterations", "1", "-o", str(out), "--clip", "hl-tiny:random",
+                 "--iterations", "1", "--preset", "fast", "--primary-view", "0,0", "--no-progress"]) == 0
+    assert (out / "highlight" / "probabilities.npy").is_file()  # an ordinary highlight run inside the stylize run
+    record = json.loads((out / "run.json").read_text())
+    assert record["within_run"] == str(out / "highlight") and record["within"]["mode"] == "soft"
+    p = np.load(out / "highlight" / "probabilities.npy")
+    assert np.array_equal(np.load(out / "within_probabilities.npy"), p)
+    assert "hat" in mode_of_ply(out / "styled.ply")["within"]
