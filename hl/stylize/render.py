@@ -47,9 +47,9 @@ def vertex_normals(V: np.ndarray, F: np.ndarray) -> np.ndarray:
     """
     V, F = np.asarray(V, np.float64), np.asarray(F, np.int64)
     cross = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
-    normals = np.zeros_like(V)
-    for k in range(3):
-        np.add.at(normals, F[:, k], cross)
+    corners = F.reshape(-1)  # bincount sums per vertex (np.add.at is ~20x slower on a million faces)
+    normals = np.stack([np.bincount(corners, weights=np.repeat(cross[:, c], 3), minlength=len(V))
+                        for c in range(3)], axis=1)
     length = np.linalg.norm(normals, axis=1, keepdims=True)
     return np.where(length > 1e-300, normals / np.where(length > 1e-300, length, 1.0), 0.0)
 

@@ -147,3 +147,26 @@ def test_ctrl_c_stops_after_the_iteration_saves_and_resumes_exactly(mesh_file, t
     assert np.array_equal(resumed.colors, straight.colors)
     assert np.array_equal(resumed.displacement, straight.displacement)
     assert json.loads((tmp_path / "r" / "run.json").read_text())["status"] == "complete"
+
+
+def test_the_checkpoint_holds_n_by_4_snapshots_and_is_checked(run, mesh_file):
+    import torch
+
+    from hl.checkpoint import load_checkpoint
+    from hl.errors import InputError
+    from hl.stylize.field import StyleMLP
+
+    config = style_config_from_dict(json.loads((run / "config.json").read_text()))
+    n = len(trimesh.load(mesh_file, process=False).vertices)
+
+    def fresh():
+        mlp = StyleMLP()
+        return mlp, torch.optim.Adam(mlp.parameters(), lr=config.optim.lr), torch.Generator()
+
+    state = load_checkpoint(run / "checkpoint.safetensors", *fresh(), n_vertices=n, snapshot_shape=(4,))
+    assert state.iteration == 4 and state.snapshots and all(v.shape == (n, 4) for _, v in state.snapshots)
+    with pytest.raises(InputError, match="not a vector of probabilities"):  # read as a highlight's, it is refused
+        load_checkpoint(run / "checkpoint.safetensors", *fresh(), n_vertices=n)
+    with pytest.raises(InputError, match="extra.scene_displacement is missing"):
+        load_checkpoint(run / "checkpoint.safetensors", *fresh(), n_vertices=n, snapshot_shape=(4,),
+                        extra={"scene_displacement": (n,)})
