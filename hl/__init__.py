@@ -47,6 +47,9 @@ _EXPORTS = {
     "StyleConfig": "hl.stylize.config",
     "style_preset": "hl.stylize.config",
     "StyleTargetGuidance": "hl.stylize.guidance",
+    "example_mesh": "hl.example_meshes",
+    "show": "hl.viewer.notebook",
+    "threshold_slider": "hl.viewer.notebook",
 }
 
 __all__ = sorted(_EXPORTS)

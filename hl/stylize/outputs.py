@@ -125,12 +125,7 @@ def caption(result, guidance: str) -> str:
 
 def write_figures(run_dir: Path, result, stylizer) -> None:
     """``renders/final.png``, ``renders/progress.png`` and ``loss.png``."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from ..render import render_views, save_figure, tile
+    from ..render import new_figure, render_views, save_figure, tile
 
     guidance = getattr(stylizer.guidance, "name", "custom")
     azim, elev = result.config.views.primary_view or (0.0, 0.0)
@@ -138,7 +133,7 @@ def write_figures(run_dir: Path, result, stylizer) -> None:
     up = result.config.up
     images = render_views(result.V, result.F, result.color_bytes, views=views, resolution=320, up=up)
     grid = tile(images, 3)
-    fig = plt.figure(figsize=(grid.shape[1] / 100, grid.shape[0] / 100))
+    fig = new_figure((grid.shape[1] / 100, grid.shape[0] / 100))
     ax = fig.add_axes((0, 0, 1, 1))
     ax.imshow(grid)
     ax.axis("off")
@@ -146,7 +141,8 @@ def write_figures(run_dir: Path, result, stylizer) -> None:
     save_figure(run_dir / "renders" / "final.png", fig)
 
     snapshots = result.snapshots[-7:] if len(result.snapshots) > 7 else result.snapshots
-    fig, axes = plt.subplots(1, len(snapshots), figsize=(2.6 * len(snapshots), 2.9), squeeze=False)
+    fig = new_figure((2.6 * len(snapshots), 2.9))
+    axes = fig.subplots(1, len(snapshots), squeeze=False)
     for ax, (iteration, values) in zip(axes[0], snapshots):
         V = result.mesh.V + (values[:, 3].astype(np.float64) / stylizer.normalizer.scale)[:, None] * result.normals
         image = render_views(V, result.F, np.clip(values[:, :3], 0, 1), views=[(azim, elev)], resolution=256,

@@ -71,14 +71,16 @@ class ItemScene:
         """Colour the mesh by ``p`` (None: plain gray) in display ``mode``; segmentations keep their parts."""
         if self.item.kind == SEGMENTATION:
             return
-        U = self.U
         if self.item.kind == STYLE:  # the style's colours on its displaced geometry, or the input
             styled = self.item.colors is not None and not self.show_input
-            U = self.U if styled else self.U_input
-            colors = self.item.colors if styled else gray(len(U))
+            self.show_colors(self.item.colors if styled else gray(len(self.U)), self.U if styled else self.U_input)
         else:
-            colors = gray(len(self.U)) if p is None else vertex_colors(p, mode, threshold)
-        self.scene.add_glb(f"{self.root}/mesh", mesh_glb(U, self.item.F, colors),
+            self.show_colors(gray(len(self.U)) if p is None else vertex_colors(p, mode, threshold))
+
+    def show_colors(self, colors: np.ndarray, U: np.ndarray | None = None) -> None:
+        """Draw the mesh with sRGB vertex colours (n, 3) uint8 (a styled mesh's own, or those of ``p``)
+        at unit-frame positions ``U`` (default: the item's own; a stylize run's input for its toggle)."""
+        self.scene.add_glb(f"{self.root}/mesh", mesh_glb(self.U if U is None else U, self.item.F, colors),
                            cast_shadow=False, receive_shadow=False)
 
     def _add_parts(self) -> None:
