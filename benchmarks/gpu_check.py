@@ -212,6 +212,31 @@ def batch_step(s: Setting, out: Path) -> None:
     print("BATCH " + "; ".join(report))
 
 
+def stylize_step(s: Setting, out: Path) -> None:
+    """``hl stylize`` (whole mesh, paper preset's 45 CLIP images per iteration) on the device, then a
+    ``--resume`` that must change nothing; prints a STYLIZE line."""
+    import numpy as np
+
+    mesh, result = _mesh(out / "stylize_mesh.obj", 5000 if s.device == "cuda" else 1000), out / "stylize"
+    common = ["--device", s.device, "--no-progress"]
+    iterations = max(2, s.iterations)
+    start = time.perf_counter()
+    subprocess.run([PY, "-m", "hl.cli", "stylize", mesh, "--prompt", "a vase made of marble", "--clip", s.small_clip,
+                    "--iterations", str(iterations), "--primary-view", "0,0", "-o", result, "--overwrite", *common],
+                   cwd=ROOT, check=True)
+    seconds = time.perf_counter() - start
+    colors, displacement = np.load(result / "colors.npy"), np.load(result / "displacement.npy")
+    before = (result / "styled.ply").read_bytes()
+    subprocess.run([PY, "-m", "hl.cli", "stylize", "--resume", result, "--no-progress"], cwd=ROOT, check=True)
+    config = json.loads((result / "config.json").read_text())
+    record = json.loads((result / "run.json").read_text())
+    ok = np.isfinite(colors).all() and np.isfinite(displacement).all()
+    print(f"STYLIZE {len(colors)} vertices, {iterations} iterations in {seconds:.1f} s (with setup), "
+          f"status {record['status']}, finite outputs {bool(ok)}, max |d| {np.abs(displacement).max():.2g}, "
+          f"resume of a finished run unchanged {(result / 'styled.ply').read_bytes() == before}, "
+          f"runs on device {config['device']} in {config['precision']}")
+
+
 def _mesh(path: Path, faces: int) -> Path:
     import trimesh
 
@@ -256,12 +281,9 @@ def steps(s: Setting, out: Path, dry: bool) -> list:
         Step("hl-segment on the device", [*internal, "segment"], 60, summarise_cli("SEGMENT")),
         Step("hl batch on the device (local workers; Ray --gpus-per-job)", [*internal, "batch"], 90,
              summarise_cli("BATCH")),
+        Step("hl stylize on the device (then --resume of the finished run)", [*internal, "stylize"], 90,
+             summarise_cli("STYLIZE")),
     ]
-
-
-#: Steps that other branches will add; the row says where they stand (see docs/performance.md).
-TODO_ROWS = [{"step": "hl stylize on the device", "status": "not run", "s": 0.0,
-              "result": "stylize: not in this branch (TODO: add its bench once hl/stylize/ is merged)"}]
 
 
 def main(argv=None) -> int:
@@ -270,7 +292,7 @@ def main(argv=None) -> int:
     parser.add_argument("--out", type=Path, default=None, help="folder for the logs and table.md")
     parser.add_argument("--budget", type=float, default=None,
                         help="seconds for the whole check (default 480; 900 for the dry run on a shared CPU)")
-    parser.add_argument("--step", choices=["segment", "batch"], help=argparse.SUPPRESS)  # internal: one step
+    parser.add_argument("--step", choices=["segment", "batch", "stylize"], help=argparse.SUPPRESS)  # internal: one step
     args = parser.parse_args(argv)
     out = args.out or Path(tempfile.mkdtemp(prefix="hl-gpu-check-"))
     out.mkdir(parents=True, exist_ok=True)
@@ -278,7 +300,7 @@ def main(argv=None) -> int:
     if args.budget is None:
         args.budget = 900.0 if args.dry_run else 480.0
     if args.step:
-        {"segment": segment_step, "batch": batch_step}[args.step](setting, out)
+        {"segment": segment_step, "batch": batch_step, "stylize": stylize_step}[args.step](setting, out)
         return 0
     start = time.perf_counter()
     rows = []
@@ -290,7 +312,6 @@ def main(argv=None) -> int:
             continue
         rows.append(run_step(step, out, left))
         print(f"{rows[-1]['status']:>8}  {rows[-1]['s']:6.1f} s  {step.name}", file=sys.stderr, flush=True)
-    rows += TODO_ROWS
     total = time.perf_counter() - start
     title = (f"hl GPU check ({'dry run on the CPU, toy sizes' if args.dry_run else 'CUDA'}), "
              f"{total:.0f} s of a {args.budget:.0f} s budget; logs in {out}")

@@ -96,19 +96,28 @@ def check_pictures_are_labelled(cells, label: str) -> None:
 def check_common(cells) -> None:
     source = {cell.source: cell for cell in cells}
     threed = [d for cell in cells for d in displays(cell) if "text/html" in d and "__VISER_EMBED_DATA__" in d["text/html"]]
-    assert len(threed) == 3, "the cow, the highlight and the parts in 3D"
+    assert len(threed) == 4, "the cow, the highlight, the parts and the stylization in 3D"
     slider = [d for cell in cells for d in displays(cell) if "application/vnd.jupyter.widget-view+json" in d
               and "image/png" in d]
     assert len(slider) == 1, "the threshold slider, with its picture"
     segment = next(cell for src, cell in source.items() if "segmentation.segment(" in src)
     assert "graph cut" in text(segment)
     stylize = next(cell for src, cell in source.items() if "hl.stylize(" in src)
-    import hl
+    shown = displays(stylize)
+    assert any("image/png" in d for d in shown) and any("__VISER_EMBED_DATA__" in d.get("text/html", "")
+                                                        for d in shown), "final.png and the styled cow in 3D"
 
-    if not hasattr(hl, "stylize"):
-        assert text(stylize).strip() == "hl.stylize is not in this install (issue 16): no stylization here."
-    else:
-        assert any("image/png" in d for d in displays(stylize))
+
+def check_stylization(out: Path, guidance: str) -> None:
+    """The notebook's stylization: inside the head (blended by p), the set iterations, the guidance recorded."""
+    import numpy as np
+
+    run = out / "cow-bricks"
+    config = json.loads((run / "config.json").read_text())
+    assert config["optim"]["iterations"] == int(ITERATIONS) and config["within"]["mode"] == "soft"
+    assert json.loads((run / "style_field.json").read_text())["meta"]["guidance"] == guidance
+    colors, p = np.load(run / "colors.npy"), np.load(run / "within_probabilities.npy")
+    assert colors.shape == (len(p), 3) and np.array_equal(p, np.load(out / "cow-head" / "probabilities.npy"))
 
 
 def test_quickstart_random_clip(tmp_path, monkeypatch):
@@ -122,6 +131,7 @@ def test_quickstart_random_clip(tmp_path, monkeypatch):
     assert config["clip"] == "hl-tiny:random" and config["optim"]["iterations"] == int(ITERATIONS)
     field = json.loads((tmp_path / "out" / "cow-head" / "field.json").read_text())
     assert field["meta"]["guidance"] == "clip"
+    check_stylization(tmp_path / "out", "clip")
 
 
 def test_quickstart_without_weights_uses_target_guidance(tmp_path, monkeypatch):
@@ -136,5 +146,6 @@ def test_quickstart_without_weights_uses_target_guidance(tmp_path, monkeypatch):
     check_common(cells)
     field = json.loads((tmp_path / "out" / "cow-head" / "field.json").read_text())
     assert field["meta"]["guidance"] == "target"
+    check_stylization(tmp_path / "out", "target")
     assert (tmp_path / "out" / "cow-parts" / "renders" / "segmentation.png").is_file()
     assert not (NOTEBOOK.parent / "hl-quickstart").exists()  # nothing written beside the committed notebook
