@@ -28,7 +28,7 @@ import hl
 from hl.atomic import write_bytes_atomic
 from hl.highlighted_mesh import HighlightedMesh
 from hl.normalize import Normalizer
-from hl.render import render_views, save_figure, tile
+from hl.render import new_figure, render_views, save_figure, tile
 from hl.stylize.render import vertex_normals
 
 
@@ -46,8 +46,12 @@ def known_style(V: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 def main():
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("-o", "--output", default="runs/cow-style-target")
-    parser.add_argument("--iterations", type=int, default=500)
-    parser.add_argument("--resolution", type=int, default=224)
+    parser.add_argument("--iterations", type=int, default=300)
+    parser.add_argument("--resolution", type=int, default=160)
+    parser.add_argument("--lr", type=float, default=5e-3,
+                        help="Adam's starting rate (Text2Mesh's 5e-4 suits CLIP's loss; an image loss fits far "
+                             "faster at 5e-3, see docs/stylize.md)")
+    parser.add_argument("--threads", type=int, default=0, help="torch CPU threads (default: torch's own)")
     parser.add_argument("--image", default=None, help="also save the picture here (PNG)")
     parser.add_argument("--overwrite", action="store_true")
     args = parser.parse_args()
@@ -56,8 +60,8 @@ def main():
     V, F = mesh.V, mesh.F
     colors, displacement = known_style(V)
 
-    config = hl.style_preset("paper")
-    config.optim.iterations = args.iterations
+    config = hl.style_preset("paper", threads=args.threads)
+    config.optim.iterations, config.optim.lr = args.iterations, args.lr
     config.render.resolution = args.resolution
     config.views.primary_view = (math.pi / 2, 0.3)  # looking at the cow's side
     result = hl.stylize(mesh, config=config, guidance=hl.StyleTargetGuidance(colors, displacement),
@@ -82,17 +86,12 @@ def main():
             render_views(result.V, F, result.color_bytes, views=views, resolution=256),
             render_views(kept.V, F, kept.look.vertex_rgb(F, len(V)), views=views, resolution=256)]
     grid = np.concatenate([tile(images, 3) for images in rows], axis=0)
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig = plt.figure(figsize=(grid.shape[1] / 100, grid.shape[0] / 100 + 0.7))
+    fig = new_figure((grid.shape[1] / 100, grid.shape[0] / 100 + 0.7))
     ax = fig.add_axes((0, 0, 1, grid.shape[0] / (grid.shape[0] + 70)))
     ax.imshow(grid)
     ax.axis("off")
     fig.suptitle(f"known style (top), the style field fitted to it through the renderer (middle; "
-                 f"StyleTargetGuidance, no CLIP, {result.iterations_done} iterations),\n"
+                 f"StyleTargetGuidance, no CLIP, {result.iterations_done} iterations, lr {args.lr:g}),\n"
                  f"and hl-edit style keeping it on the head (bottom)", fontsize=10, y=0.995)
     picture = out / "target_vs_fitted.png"
     save_figure(picture, fig)
