@@ -18,7 +18,7 @@ of about 5k, 100k and 1M faces, per CLIP precision; its parts; the projected
 time of a paper-length run (1500 iterations).
 
     python benchmarks/bench_stylize.py recovery                      # 4 meshes, 1500 iterations
-    python benchmarks/bench_stylize.py recovery --meshes dog --iterations 300
+    python benchmarks/bench_stylize.py recovery --meshes dog --iterations 300 --resolution 96
     python benchmarks/bench_stylize.py cost --sizes 5000 --precisions fp32 --repeats 3
 """
 
@@ -128,7 +128,7 @@ def heldout_metrics(result, colors_t: np.ndarray, d_t: np.ndarray, n_views: int 
             float(np.degrees(np.median(np.arccos(cos)))), "seen vertices": len(seen)}
 
 
-def recovery(name: str, iterations: int, resolution: int, budget, seed: int) -> dict:
+def recovery(name: str, iterations: int, resolution: int, budget, seed: int, lr: float, threads: int) -> dict:
     import hl
     from hl.normalize import Normalizer
 
@@ -136,8 +136,9 @@ def recovery(name: str, iterations: int, resolution: int, budget, seed: int) -> 
     mesh = hl.load_mesh(DATA / rel)
     unit = Normalizer.fit(mesh.V, up).to_unit(mesh.V)
     colors_t, d_t = known_style(mesh.V, mesh.F, unit, seed)
-    config = hl.style_preset("paper", up=up, threads=0)
+    config = hl.style_preset("paper", up=up, threads=threads)
     config.optim.iterations, config.optim.field_budget, config.optim.seed = iterations, budget, seed
+    config.optim.lr = lr
     config.optim.checkpoint_every = 0
     config.render.resolution = resolution
     config.views.primary_view = (0.0, 0.0)
@@ -156,7 +157,8 @@ def recovery(name: str, iterations: int, resolution: int, budget, seed: int) -> 
 
 # -- cost ---------------------------------------------------------------------------------------------
 
-def measure_cost(n_faces: int, clip_spec: str, repeats: int, precision: str, budget, preset: str) -> dict:
+def measure_cost(n_faces: int, clip_spec: str, repeats: int, precision: str, budget, preset: str,
+                 warmup: int = 1) -> dict:
     import torch
 
     import hl
@@ -214,7 +216,7 @@ def measure_cost(n_faces: int, clip_spec: str, repeats: int, precision: str, bud
     from hl.loop import deterministic
 
     with deterministic(torch.device("cpu")):
-        t_clip, t_iter = paired_times(bare_clip, iteration, repeats, warmup=1)
+        t_clip, t_iter = paired_times(bare_clip, iteration, repeats, warmup=warmup)
         for _ in range(max(1, repeats // 2)):
             instrumented()
     row = {"faces": len(F), "precision": s.config.precision, "vertices": len(V),
@@ -239,6 +241,12 @@ def main():
     r.add_argument("--resolution", type=int, default=224)
     r.add_argument("--field-budget", default="4096", help="number or 'exact'")
     r.add_argument("--seed", type=int, default=0)
+    r.add_argument("--lr", type=float, default=5e-3,
+                   help="Adam's starting rate (default 5e-3: Text2Mesh's 5e-4 is for CLIP's loss; with the image "
+                        "loss it left the colour RMSE at 0.145 after 120 iterations on the dog, 5e-3 at 0.048)")
+    r.add_argument("--threads", type=int, default=1,
+                   help="torch threads (default 1: on a shared 2-core CPU two threads spent most of an iteration "
+                        "waiting on each other, 2.8 s against 0.5 s; run two processes instead)")
     r.add_argument("--one", action="store_true", help=argparse.SUPPRESS)
     c = sub.add_parser("cost")
     c.add_argument("--sizes", type=int, nargs="+", default=[5_000, 100_000, 1_000_000])
@@ -247,6 +255,7 @@ def main():
     c.add_argument("--precisions", nargs="+", default=["fp32", "bf16"], choices=["auto", "fp32", "bf16", "fp16"])
     c.add_argument("--field-budget", default="4096", help="number or 'exact'")
     c.add_argument("--preset", default="paper", choices=["paper", "fast"])
+    c.add_argument("--warmup", type=int, default=1, help="unmeasured pairs first (default 1)")
     c.add_argument("--one", type=int, help=argparse.SUPPRESS)
     args = parser.parse_args()
     budget = None if args.field_budget == "exact" else int(args.field_budget)
@@ -258,20 +267,22 @@ def main():
             raise SystemExit(f"{DATA}: the shared meshes are not here; the recovery benchmark needs them")
         rows = []
         for name in args.meshes:
-            rows.append(recovery(name, args.iterations, args.resolution, budget, args.seed))
+            rows.append(recovery(name, args.iterations, args.resolution, budget, args.seed, args.lr, args.threads))
             print(json.dumps(rows[-1]), file=sys.stderr, flush=True)
-        print_table(rows, f"Recovery of a known style through the renderer (StyleTargetGuidance, paper preset, "
-                          f"{args.resolution} px, field budget {args.field_budget}; metrics on 8 held-out views)")
+        print_table(rows, f"Recovery of a known style through the renderer (StyleTargetGuidance, paper preset but "
+                          f"lr {args.lr:g}, {args.resolution} px, field budget {args.field_budget}, "
+                          f"{args.threads} thread(s); metrics on 8 held-out views)")
         return
     if args.one:
-        row = measure_cost(args.one, args.clip, args.repeats, args.precisions[0], budget, args.preset)
+        row = measure_cost(args.one, args.clip, args.repeats, args.precisions[0], budget, args.preset, args.warmup)
         print("RESULT " + json.dumps(row))
         return
     rows = []
     for size in args.sizes:
         for precision in args.precisions:
             out = subprocess.run([sys.executable, __file__, "cost", "--one", str(size), "--clip", args.clip,
-                                  "--repeats", str(args.repeats), "--field-budget", args.field_budget,
+                                  "--repeats", str(args.repeats), "--warmup", str(args.warmup),
+                                  "--field-budget", args.field_budget,
                                   "--precisions", precision, "--preset", args.preset], capture_output=True, text=True)
             line = [ln for ln in out.stdout.splitlines() if ln.startswith("RESULT ")]
             if out.returncode or not line:
