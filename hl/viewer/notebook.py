@@ -154,8 +154,9 @@ def _item_of(obj, Item, MESH):
     prompt = getattr(config, "prompt", None) if config is not None else None
     inner = getattr(obj, "mesh", None)
     own = getattr(obj, "colors", None)
-    if inner is not None and hasattr(inner, "V") and hasattr(inner, "F"):
-        obj = inner  # a Highlight (or a stylization): its mesh holds the geometry
+    if inner is not None and hasattr(inner, "V") and hasattr(inner, "F") and not (hasattr(obj, "V")
+                                                                                 and hasattr(obj, "F")):
+        obj = inner  # a Highlight: its mesh holds the geometry (a stylization has its own, displaced)
     if isinstance(obj, tuple) and len(obj) == 2:
         obj = validate_mesh(*obj)
     if not (hasattr(obj, "V") and hasattr(obj, "F")):
