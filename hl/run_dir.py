@@ -219,9 +219,10 @@ def write_log(path: str | os.PathLike, history: list) -> None:
     _write_log(Path(path), history)
 
 
-def write_config(run_dir: str | os.PathLike, config: HighlightConfig) -> None:
-    """(Re)write ``config.json`` of ``run_dir``, e.g. when a refinement ran more iterations than planned."""
-    write_text_atomic(Path(run_dir) / "config.json", json.dumps(config_to_dict(config), indent=2))
+def write_config(run_dir: str | os.PathLike, config) -> None:
+    """(Re)write ``config.json`` of ``run_dir`` from a HighlightConfig (as :func:`write_run_start` writes it),
+    e.g. when a refinement ran more iterations than planned."""
+    write_text_atomic(Path(run_dir) / "config.json", json.dumps(dataclasses.asdict(config), indent=2))
 
 
 def update_run_record(run_dir: str | os.PathLike, **fields) -> None:
