@@ -53,8 +53,11 @@ class RenderConfig:
 
 
 @dataclass
-class ViewConfig:
-    """Which views are rendered each iteration."""
+class ViewSampling:
+    """Which views are rendered each iteration: the primary view and the spread around it.
+
+    Shared by a highlight (:class:`ViewConfig`) and a stylization (``hl.stylize``'s ``StyleConfig.views``).
+    """
 
     n_views: int = 5
     """Views per iteration (their CLIP embeddings are averaged)."""
@@ -68,6 +71,12 @@ class ViewConfig:
     """Views on the 360-degree ring scored by CLIP to pick the primary view."""
     ring_elevation: float = 0.0
     """Elevation of that ring, radians."""
+
+
+@dataclass
+class ViewConfig(ViewSampling):
+    """Which views are rendered each iteration, drawn from a bank rasterised once."""
+
     bank_size: int = 256
     """Views rasterised once and drawn from each iteration (0 = rasterise fresh views every iteration)."""
 

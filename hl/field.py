@@ -98,31 +98,16 @@ class HighlightField:
 
     def save(self, folder: str | os.PathLike) -> Path:
         """Write ``field.safetensors`` and ``field.json`` into ``folder`` (created if needed)."""
-        from safetensors.torch import save_file
-
-        folder = Path(folder)
-        folder.mkdir(parents=True, exist_ok=True)
-        state = {k: v.detach().cpu().contiguous() for k, v in self.mlp.state_dict().items()}
-        with atomic_path(folder / WEIGHTS_FILE) as tmp:
-            save_file(state, str(tmp))
         record = {"format": "hl.field", "version": FORMAT_VERSION,
                   "mlp": {"width": self.mlp.width, "depth": self.mlp.depth},
                   "normalizer": self.normalizer.to_json(), "meta": self.meta}
-        write_text_atomic(folder / META_FILE, json.dumps(record, indent=2))
-        return folder
+        return write_field_files(folder, self.mlp, record, WEIGHTS_FILE, META_FILE)
 
     @classmethod
     def load(cls, folder: str | os.PathLike, device: str | torch.device = "cpu") -> "HighlightField":
         """Read a field saved by :meth:`save` (a run directory or a ``.field`` folder)."""
-        from safetensors import SafetensorError
-        from safetensors.torch import load_file
-
-        folder = Path(folder)
-        meta_path, weights_path = folder / META_FILE, folder / WEIGHTS_FILE
-        if not meta_path.is_file() or not weights_path.is_file():
-            raise InputError(f"{folder}: no saved field here (expected {META_FILE} and {WEIGHTS_FILE})")
+        record, meta_path, weights_path = read_field_record(folder, WEIGHTS_FILE, META_FILE, "field")
         try:
-            record = json.loads(meta_path.read_text())
             width, depth = int(record["mlp"]["width"]), int(record["mlp"]["depth"])
             normalizer = Normalizer.from_json(record["normalizer"])
             meta = dict(record.get("meta", {}))
@@ -131,9 +116,53 @@ class HighlightField:
         if record.get("format") != "hl.field" or not (1 <= width <= 8192 and 0 <= depth <= 64):
             raise InputError(f"{meta_path}: not an hl field description")
         mlp = FieldMLP(width, depth)
-        try:
-            state = load_file(str(weights_path))
-            mlp.load_state_dict(state)
-        except (SafetensorError, RuntimeError, OSError) as exc:
-            raise InputError(f"{weights_path}: invalid field weights ({str(exc).splitlines()[0]})") from None
+        load_field_weights(mlp, weights_path, "field")
         return cls(mlp.to(device).eval(), normalizer, meta)
+
+
+# -- the two files of a saved field (shared with hl.stylize's StyleField) ---------------------------
+
+def write_field_files(folder: str | os.PathLike, mlp: torch.nn.Module, record: dict,
+                      weights_file: str, meta_file: str) -> Path:
+    """Write ``mlp``'s weights (safetensors) and ``record`` (JSON) into ``folder``, each atomically."""
+    from safetensors.torch import save_file
+
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    state = {k: v.detach().cpu().contiguous() for k, v in mlp.state_dict().items()}
+    with atomic_path(folder / weights_file) as tmp:
+        save_file(state, str(tmp))
+    write_text_atomic(folder / meta_file, json.dumps(record, indent=2))
+    return folder
+
+
+def read_field_record(folder: str | os.PathLike, weights_file: str, meta_file: str,
+                      what: str) -> tuple[dict, Path, Path]:
+    """The JSON description of a saved ``what`` in ``folder``, and the paths of its two files.
+
+    Raises :class:`~hl.errors.InputError` when a file is missing or the JSON does not parse.
+    """
+    folder = Path(folder)
+    meta_path, weights_path = folder / meta_file, folder / weights_file
+    if not meta_path.is_file() or not weights_path.is_file():
+        raise InputError(f"{folder}: no saved {what} here (expected {meta_file} and {weights_file})")
+    try:
+        record = json.loads(meta_path.read_text())
+    except ValueError as exc:
+        raise InputError(f"{meta_path}: invalid {what} description ({exc})") from None
+    if not isinstance(record, dict):
+        raise InputError(f"{meta_path}: invalid {what} description (not a JSON object)")
+    return record, meta_path, weights_path
+
+
+def load_field_weights(mlp: torch.nn.Module, weights_path: Path, what: str) -> dict:
+    """Load safetensors weights into ``mlp``; returns the state dict. Refuses a file that does not fit."""
+    from safetensors import SafetensorError
+    from safetensors.torch import load_file
+
+    try:
+        state = load_file(str(weights_path))
+        mlp.load_state_dict(state)
+    except (SafetensorError, RuntimeError, OSError) as exc:
+        raise InputError(f"{weights_path}: invalid {what} weights ({str(exc).splitlines()[0]})") from None
+    return state

@@ -20,7 +20,7 @@ import math
 from dataclasses import dataclass, field as _field
 from typing import Any
 
-from ..config import PRECISIONS, _build, _is_rgb
+from ..config import PRECISIONS, ViewSampling, _build, _is_rgb
 from ..errors import InputError
 
 
@@ -71,22 +71,8 @@ class StyleRenderConfig:
     iteration). Shading always uses the current displacement; only which face a pixel sees can lag."""
 
 
-@dataclass
-class StyleViewConfig:
-    """Which views are rendered each iteration (as for a highlight)."""
-
-    n_views: int = 5
-    """Views per iteration (their CLIP embeddings are averaged per augmentation)."""
-    elev_std: float = math.pi / 4
-    """Std of elevation around the primary view, radians."""
-    azim_std: float = 2 * math.pi / 4
-    """Std of azimuth around the primary view, radians."""
-    primary_view: tuple[float, float] | None = None
-    """(azimuth, elevation) in radians; None = the ring view of the gray mesh that CLIP scores highest."""
-    ring_views: int = 12
-    """Views on the 360-degree ring scored to pick the primary view."""
-    ring_elevation: float = 0.0
-    """Elevation of that ring, radians."""
+#: Views as for a highlight, without a bank: the geometry moves, so every iteration renders afresh.
+StyleViewConfig = ViewSampling
 
 
 @dataclass

@@ -19,7 +19,6 @@ pickle), as :class:`hl.field.HighlightField` does for a highlight.
 
 from __future__ import annotations
 
-import json
 import math
 import os
 from dataclasses import dataclass, field as dc_field
@@ -29,8 +28,8 @@ import numpy as np
 import torch
 from torch import nn
 
-from ..atomic import atomic_path, write_text_atomic
 from ..errors import InputError
+from ..field import load_field_weights, read_field_record, write_field_files
 from ..normalize import Normalizer
 
 WEIGHTS_FILE = "style_field.safetensors"
@@ -167,30 +166,15 @@ class StyleField:
 
     def save(self, folder: str | os.PathLike) -> Path:
         """Write ``style_field.safetensors`` and ``style_field.json`` into ``folder`` (created if needed)."""
-        from safetensors.torch import save_file
-
-        folder = Path(folder)
-        folder.mkdir(parents=True, exist_ok=True)
-        state = {k: v.detach().cpu().contiguous() for k, v in self.mlp.state_dict().items()}
-        with atomic_path(folder / WEIGHTS_FILE) as tmp:
-            save_file(state, str(tmp))
         record = {"format": FORMAT, "version": FORMAT_VERSION, "mlp": self.mlp.architecture(),
                   "normalizer": self.normalizer.to_json(), "meta": self.meta}
-        write_text_atomic(folder / META_FILE, json.dumps(record, indent=2))
-        return folder
+        return write_field_files(folder, self.mlp, record, WEIGHTS_FILE, META_FILE)
 
     @classmethod
     def load(cls, folder: str | os.PathLike, device: str | torch.device = "cpu") -> "StyleField":
         """Read a field saved by :meth:`save` (a stylize run directory, or any folder holding the two files)."""
-        from safetensors import SafetensorError
-        from safetensors.torch import load_file
-
-        folder = Path(folder)
-        meta_path, weights_path = folder / META_FILE, folder / WEIGHTS_FILE
-        if not meta_path.is_file() or not weights_path.is_file():
-            raise InputError(f"{folder}: no saved style field here (expected {META_FILE} and {WEIGHTS_FILE})")
+        record, meta_path, weights_path = read_field_record(folder, WEIGHTS_FILE, META_FILE, "style field")
         try:
-            record = json.loads(meta_path.read_text())
             if record.get("format") != FORMAT:
                 raise ValueError(f"format is not {FORMAT}")
             mlp = StyleMLP.from_architecture(record["mlp"])
@@ -198,11 +182,7 @@ class StyleField:
             meta = dict(record.get("meta", {}))
         except (ValueError, KeyError, TypeError, AttributeError) as exc:
             raise InputError(f"{meta_path}: invalid style field description ({exc})") from None
-        try:
-            state = load_file(str(weights_path))
-            mlp.load_state_dict(state)
-        except (SafetensorError, RuntimeError, OSError) as exc:
-            raise InputError(f"{weights_path}: invalid style field weights ({str(exc).splitlines()[0]})") from None
+        state = load_field_weights(mlp, weights_path, "style field")
         if not all(torch.isfinite(v).all() for v in state.values()):
             raise InputError(f"{weights_path}: invalid style field weights (NaN or infinite values)")
         return cls(mlp.to(device).eval(), normalizer, meta)
