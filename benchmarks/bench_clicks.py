@@ -3,13 +3,23 @@
 For each labelled mesh in ../shared/data/labelled (PSB Human: a segment of
 annotator 0; L-PSB airplanes: the wings) a field is fitted through the
 renderer (TargetGuidance) to a WRONG region, then corrected by simulated
-clicks, one at a time, following iSeg's protocol: each click goes to the
-worst-misclassified vertex, the misclassified vertex farthest (geodesically,
-along edges) from every correctly classified one, i.e. the middle of the
-largest error region, and says what the truth is there ("in" or "out").
-After each click ``hl.refine`` continues from the previous result with all
-clicks so far and the default settings. The table gives the vertex IoU
-(p >= 0.5) to the true part after 0, 1, 3, 5 and 10 clicks.
+clicks, one at a time, each saying what the truth is at its vertex ("in" or
+"out"). After each click ``hl.refine`` continues from the previous result
+with all clicks so far and the default settings. The table gives the vertex
+IoU (p >= 0.5) to the true part after 0, 1, 3, 5 and 10 clicks, and the
+seconds per click: of optimisation (the refinement's iterations) and of the
+whole ``hl.refine`` call (preparing, optimising, the result).
+
+Where the clicks go (``--protocol``):
+
+``centre``    iSeg's protocol: the worst-misclassified vertex, the misclassified
+              vertex farthest (geodesically, along edges) from every correctly
+              classified one, i.e. the middle of the largest error region
+``boundary``  any wrong vertex, nearest the true boundary first: the misclassified
+              vertex closest (along edges) to a vertex of the other true label,
+              i.e. just outside (or inside) the true part's edge, where a person
+              often clicks and where a click that spreads blindly crosses the edge;
+              a vertex clicked before and still wrong is passed over
 
 Wrong starts (``--start``):
 
@@ -24,6 +34,7 @@ the guidance keeps pulling to its belief; the clicks must win against it),
 
     python benchmarks/bench_clicks.py --data human --start grown --limit 2
     python benchmarks/bench_clicks.py --data airplanes --start neighbour --limit 2 --guidance none
+    python benchmarks/bench_clicks.py --data human --start grown --protocol boundary --limit 1
 
 Each invocation prints one table (a case takes 3-5 minutes on a 2-core
 CPU). For a matrix split over several invocations, ``--save DIR`` also
@@ -70,7 +81,7 @@ def geodesic_from(V, F, sources: np.ndarray) -> np.ndarray:
     """(n,) distance along edges to the nearest of ``sources`` (bool (n,) mask)."""
     from scipy.sparse.csgraph import dijkstra
 
-    from hl.refine.neighbourhood import edge_graph
+    from hl.refine.surface import edge_graph
 
     if not sources.any():
         return np.full(len(V), np.inf)
@@ -87,8 +98,11 @@ def wrong_start(V, F, labels, part, truth, start: str) -> np.ndarray:
     return (geodesic_from(V, F, ~truth) > MARGIN * diagonal).astype(np.float32)
 
 
-def next_click(V, F, mask: np.ndarray, truth: np.ndarray) -> tuple[int, bool] | None:
-    """iSeg's click: the misclassified vertex farthest from every correct one, and its true label."""
+def next_click(V, F, mask: np.ndarray, truth: np.ndarray, clicked=()) -> tuple[int, bool] | None:
+    """iSeg's click: the misclassified vertex farthest from every correct one, and its true label.
+
+    (``clicked`` is unused: iSeg's protocol as it is.)
+    """
     wrong = mask != truth
     if not wrong.any():
         return None
@@ -98,11 +112,31 @@ def next_click(V, F, mask: np.ndarray, truth: np.ndarray) -> tuple[int, bool] | 
     return vertex, bool(truth[vertex])
 
 
+def next_boundary_click(V, F, mask: np.ndarray, truth: np.ndarray, clicked=()) -> tuple[int, bool] | None:
+    """A person's click: the misclassified vertex nearest the true boundary, and its true label.
+
+    A vertex clicked before and still wrong is passed over (a person clicks elsewhere rather than
+    on the same spot again; the smooth field cannot always obey two opposite clicks on
+    neighbouring vertices, and clicking there again changes nothing).
+    """
+    wrong = mask != truth
+    wrong[np.asarray(list(clicked), np.int64)] = False
+    if not wrong.any():
+        return None
+    to_other = np.where(truth, geodesic_from(V, F, ~truth), geodesic_from(V, F, truth))
+    to_other[~wrong] = np.inf
+    vertex = int(np.argmin(to_other))
+    return vertex, bool(truth[vertex])
+
+
+PROTOCOLS = {"centre": next_click, "boundary": next_boundary_click}
+
+
 def iou(mask, truth) -> float:
     return float((mask & truth).sum() / max((mask | truth).sum(), 1))
 
 
-def run_case(mesh, labels, part, start, guidance_choice, fit_iterations, refine_iterations, options):
+def run_case(mesh, labels, part, start, guidance_choice, fit_iterations, options, protocol="centre", threads=0):
     import hl
     from hl.guidance import TargetGuidance
 
@@ -114,10 +148,13 @@ def run_case(mesh, labels, part, start, guidance_choice, fit_iterations, refine_
     config.views.bank_size = 64
     config.views.primary_view = (0.0, 0.0)
     config.render.resolution = 128
+    config.threads = threads  # the refinements inherit it
     result = hl.highlight(mesh, config=config, guidance=TargetGuidance(wrong), progress=False)
-    scores, seconds = {0: iou(result.mask, truth)}, []
+    scores, seconds, optimising = {0: iou(result.mask, truth)}, [], []
     for k in range(1, max(REPORT_AT) + 1):
-        click = next_click(mesh.V, mesh.F, result.mask, truth)
+        earlier = result.field.meta.get("clicks") or {}
+        click = PROTOCOLS[protocol](mesh.V, mesh.F, result.mask, truth,
+                                    set(earlier.get("include", [])) | set(earlier.get("exclude", [])))
         if click is None:  # perfect already: later clicks change nothing
             scores[k] = scores[k - 1]
             continue
@@ -125,19 +162,21 @@ def run_case(mesh, labels, part, start, guidance_choice, fit_iterations, refine_
         guidance = TargetGuidance(wrong) if guidance_choice == "run" else "none"
         begin = time.perf_counter()
         result = hl.refine(result, include=[vertex] if inside else [], exclude=[] if inside else [vertex],
-                           iterations=refine_iterations, guidance=guidance, progress=False, **options)
+                           guidance=guidance, progress=False, **options)
         seconds.append(time.perf_counter() - begin)
+        optimising.append(sum(h["seconds"] for h in result.history))
         scores[k] = iou(result.mask, truth)
     clicks = result.field.meta["clicks"]
     obeyed = (result.probabilities[clicks["include"]] >= 0.5).sum() + (result.probabilities[clicks["exclude"]] < 0.5).sum()
-    return truth, wrong, scores, seconds, int(obeyed), len(clicks["include"]) + len(clicks["exclude"])
+    return truth, wrong, scores, seconds, optimising, int(obeyed), len(clicks["include"]) + len(clicks["exclude"])
 
 
-def case_row(name, mesh, truth, wrong, scores, seconds, obeyed, total) -> dict:
+def case_row(name, mesh, truth, wrong, scores, seconds, optimising, obeyed, total) -> dict:
     row = {"mesh": name, "vertices": mesh.n_vertices, "part share": float(truth.mean()),
            "wrong region IoU": iou(wrong > 0.5, truth)}
     row.update({click_label(k): scores[k] for k in (0,) + REPORT_AT})
     row["clicks obeyed"] = f"{obeyed}/{total}"
+    row["s optimising per click"] = float(np.median(optimising)) if optimising else 0.0
     row["s per click"] = float(np.median(seconds)) if seconds else 0.0
     return row
 
@@ -156,21 +195,33 @@ def median_row(rows: list[dict], label: str) -> dict:
 
 
 def summary(folder: Path) -> None:
-    """One row of medians per (data set, start, guidance, settings) over the cases saved in ``folder``."""
+    """One row of medians per (data set, start, protocol, guidance, settings) over the cases saved in ``folder``."""
     groups: dict[tuple, list[dict]] = {}
+    curves: dict[tuple, list[list]] = {}
     for path in sorted(folder.glob("*.json")):
         saved = json.loads(path.read_text())
-        groups.setdefault(tuple(saved["setting"].values()), []).append(saved["row"])
+        setting = {"protocol": "centre", **saved["setting"]}  # saved before protocols existed: iSeg's
+        key = tuple((k, str(v)) for k, v in setting.items())
+        groups.setdefault(key, []).append(saved["row"])
+        if "curve" in saved:
+            curves.setdefault(key, []).append(saved["curve"])
     if not groups:
         raise SystemExit(f"no saved cases in {folder}")
     table = []
     for setting, rows in sorted(groups.items()):
-        data, start, guidance, iterations, radius = setting
-        row = {"data": data, "start": start, "guidance": guidance, "iterations per click": iterations,
-               "radius": radius, "cases": len(rows)}
+        row = dict(setting)
+        row["cases"] = len(rows)
         median = median_row(rows, "median")
         row.update({k: median[k] for k in ["vertices", "wrong region IoU"] + [click_label(k) for k in (0,) + REPORT_AT]})
-        row.update({"clicks obeyed": median["clicks obeyed"], "s per click": median["s per click"]})
+        row["clicks obeyed"] = median["clicks obeyed"]
+        for key in ("s optimising per click", "s per click"):
+            if key in median:
+                row[key] = median[key]
+        row["mean gain after 5"] = float(np.mean([r[click_label(5)] - r[click_label(0)] for r in rows]))
+        if len(curves.get(setting, [])) == len(rows):  # the mean IoU after each click: did it rise every time?
+            mean = np.mean(curves[setting], axis=0)
+            row["mean rose every click"] = "yes" if np.all(np.diff(mean) > 0) else \
+                "no (click " + ", ".join(str(k + 1) for k in np.flatnonzero(np.diff(mean) <= 0)) + ")"
         table.append(row)
     print_table(table, f"Median vertex IoU to the true part after k clicks, over the cases in {folder}")
 
@@ -179,12 +230,19 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--data", choices=("human", "airplanes"), default="human")
     parser.add_argument("--start", choices=STARTS, default="neighbour")
+    parser.add_argument("--protocol", choices=sorted(PROTOCOLS), default="centre",
+                        help="where each click goes (default centre: iSeg's)")
     parser.add_argument("--guidance", choices=("run", "none"), default="run")
     parser.add_argument("--limit", type=int, default=2, help="meshes (default 2)")
     parser.add_argument("--skip", type=int, default=0, help="skip this many meshes first")
     parser.add_argument("--fit-iterations", type=int, default=300)
-    parser.add_argument("--iterations", type=int, default=200, help="refinement iterations per click (default 200)")
-    parser.add_argument("--radius", type=float, default=None, help="click disk radius (default: hl.refine's)")
+    parser.add_argument("--iterations", type=int, default=None,
+                        help="guided refinement iterations per click (default: hl.refine's)")
+    parser.add_argument("--click-iterations", type=int, default=None,
+                        help="click-only refinement iterations per click (default: hl.refine's)")
+    parser.add_argument("--reach", type=float, default=None, help="farthest a click spreads (default: hl.refine's)")
+    parser.add_argument("--threads", type=int, default=0,
+                        help="torch CPU threads (default 0: torch's choice); on a crowded machine 1 wastes less")
     parser.add_argument("--save", type=Path, metavar="DIR", help="also write each case's row to DIR as JSON")
     parser.add_argument("--summary", type=Path, metavar="DIR", help="print the medians of the cases saved in DIR")
     args = parser.parse_args()
@@ -195,14 +253,15 @@ def main():
     import hl
 
     logging.getLogger("hl").setLevel(logging.ERROR)
-    options = {"radius": args.radius} if args.radius is not None else {}
-    setting = {"data": args.data, "start": args.start, "guidance": args.guidance, "iterations": args.iterations,
-               "radius": options.get("radius", "default")}
+    options = {name: getattr(args, name) for name in ("iterations", "click_iterations", "reach")
+               if getattr(args, name) is not None}
+    setting = {"data": args.data, "start": args.start, "protocol": args.protocol, "guidance": args.guidance,
+               **{name: options.get(name, "default") for name in ("iterations", "click_iterations", "reach")}}
     rows = []
     for name, path, labels, part in list(labelled_cases(args.data))[args.skip:args.skip + args.limit]:
         mesh = hl.load_mesh(path)
-        results = run_case(mesh, labels, part, args.start, args.guidance, args.fit_iterations, args.iterations,
-                           options)
+        results = run_case(mesh, labels, part, args.start, args.guidance, args.fit_iterations, options,
+                           args.protocol, args.threads)
         rows.append(case_row(name, mesh, *results))
         scores = results[2]
         print(f"{name}: " + ", ".join(f"{k} {v:.3f}" for k, v in scores.items()), file=sys.stderr, flush=True)
@@ -211,11 +270,13 @@ def main():
 
             args.save.mkdir(parents=True, exist_ok=True)
             stem = "-".join(str(v) for v in setting.values()) + f"-{path.stem}"
-            write_text_atomic(args.save / f"{stem}.json", json.dumps({"setting": setting, "row": rows[-1]}))
+            curve = [scores[k] for k in range(max(REPORT_AT) + 1)]
+            write_text_atomic(args.save / f"{stem}.json", json.dumps({"setting": setting, "row": rows[-1],
+                                                                       "curve": curve}))
     print_table(rows + [median_row(rows, "median")],
-                f"Vertex IoU to the true part after k clicks ({args.data}, start: {args.start}, "
-                f"guidance: {args.guidance}, {args.iterations} iterations per click, "
-                f"radius {setting['radius']})")
+                f"Vertex IoU to the true part after k clicks ({args.data}, start: {args.start}, protocol: {args.protocol}, "
+                f"guidance: {args.guidance}, per click: {setting['click_iterations']} click-only and "
+                f"{setting['iterations']} guided iterations, reach {setting['reach']})")
 
 
 if __name__ == "__main__":

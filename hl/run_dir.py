@@ -219,6 +219,20 @@ def write_log(path: str | os.PathLike, history: list) -> None:
     _write_log(Path(path), history)
 
 
+def write_config(run_dir: str | os.PathLike, config) -> None:
+    """(Re)write ``config.json`` of ``run_dir`` from a HighlightConfig (as :func:`write_run_start` writes it),
+    e.g. when a refinement ran more iterations than planned."""
+    write_text_atomic(Path(run_dir) / "config.json", json.dumps(dataclasses.asdict(config), indent=2))
+
+
+def update_run_record(run_dir: str | os.PathLike, **fields) -> None:
+    """Add ``fields`` (JSON-ready) to ``run.json`` of ``run_dir`` (e.g. a refinement's ``seconds``)."""
+    path = Path(run_dir) / "run.json"
+    record = json.loads(path.read_text())
+    record.update(fields)
+    write_text_atomic(path, json.dumps(record, indent=2))
+
+
 def _write_log(path: Path, history: list) -> None:
     buffer = io.StringIO()
     writer = csv.DictWriter(buffer, fieldnames=["iteration", "loss", "similarity", "seconds"])
