@@ -67,6 +67,16 @@ def parse_primary_view(text: str) -> tuple[float, float]:
     return math.radians(azim), math.radians(elev)
 
 
+def parse_field_budget(text: str) -> int | None:
+    """``--field-budget``: a number of field evaluations per iteration, or ``exact`` (None: every vertex)."""
+    if text == "exact":
+        return None
+    try:
+        return int(text)
+    except ValueError:
+        raise InputError(f"--field-budget '{text}': expected a number or 'exact'") from None
+
+
 def config_from_args(args: argparse.Namespace, object: str | None = None, region: str | None = None
                      ) -> HighlightConfig:
     """The :class:`HighlightConfig` that the parsed options describe."""
@@ -96,13 +106,7 @@ def config_from_args(args: argparse.Namespace, object: str | None = None, region
     if args.primary_view is not None:
         config.views.primary_view = parse_primary_view(args.primary_view)
     if args.field_budget is not None:
-        if args.field_budget == "exact":
-            config.optim.field_budget = None
-        else:
-            try:
-                config.optim.field_budget = int(args.field_budget)
-            except ValueError:
-                raise InputError(f"--field-budget '{args.field_budget}': expected a number or 'exact'") from None
+        config.optim.field_budget = parse_field_budget(args.field_budget)
     if args.bank_size is not None:
         config.views.bank_size = args.bank_size
     if args.checkpoint_every is not None:

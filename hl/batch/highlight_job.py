@@ -83,8 +83,8 @@ def _run(work: Work) -> None:
     highlight_into(work.out, load_mesh(work.mesh), work, work.config)
 
 
-def run_summary(run_dir: Path) -> dict:
-    """``iterations``, final ``similarity`` and ``region_share`` (p >= threshold) of the run in ``run_dir``."""
+def loop_summary(run_dir: Path) -> dict:
+    """``iterations`` done and the last logged ``similarity`` of any run of the shared loop; ``region_share`` None."""
     run_dir = Path(run_dir)
     record = json.loads((run_dir / RUN_RECORD).read_text())
     summary = {"iterations": record.get("iterations_done"), "similarity": None, "region_share": None}
@@ -93,6 +93,13 @@ def run_summary(run_dir: Path) -> dict:
             rows = list(csv.DictReader(f))
         if rows:
             summary["similarity"] = float(rows[-1]["similarity"])
+    return summary
+
+
+def run_summary(run_dir: Path) -> dict:
+    """``iterations``, final ``similarity`` and ``region_share`` (p >= threshold) of the run in ``run_dir``."""
+    run_dir = Path(run_dir)
+    summary = loop_summary(run_dir)
     if (run_dir / "probabilities.npy").is_file():
         threshold = json.loads((run_dir / "config.json").read_text()).get("threshold", 0.5)
         summary["region_share"] = float(np.mean(np.load(run_dir / "probabilities.npy") >= threshold))

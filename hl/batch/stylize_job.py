@@ -14,16 +14,14 @@ driver's machine, so ``hl stylize --resume ROOT/<id>`` works there too.
 
 from __future__ import annotations
 
-import csv
 import io
-import json
 import shutil
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import InputError
-from .highlight_job import RUN_RECORD, point_run_at, run_status
+from .highlight_job import RUN_RECORD, loop_summary, point_run_at, run_status
 from .kinds import JobKind, Work
 
 #: Name of the region's probabilities among a job's files.
@@ -107,13 +105,7 @@ def _summary(run_dir: Path) -> dict:
     """``iterations``, final ``similarity`` (CLIP's mean over the loss's terms), no region share, and the
     largest displacement as a share of the bounding-box diagonal."""
     run_dir = Path(run_dir)
-    record = json.loads((run_dir / RUN_RECORD).read_text())
-    summary = {"iterations": record.get("iterations_done"), "similarity": None, "region_share": None}
-    if (run_dir / "log.csv").is_file():
-        with open(run_dir / "log.csv", newline="") as f:
-            rows = list(csv.DictReader(f))
-        if rows:
-            summary["similarity"] = float(rows[-1]["similarity"])
+    summary = loop_summary(run_dir)
     if (run_dir / "displacement.npy").is_file() and (run_dir / "styled.ply").is_file():
         from ..mesh import load_mesh
 

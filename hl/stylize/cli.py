@@ -80,8 +80,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def config_from_args(args):
     """The :class:`~hl.stylize.config.StyleConfig` the parsed options describe."""
-    from ..cli_options import parse_primary_view
-    from ..errors import InputError
+    from ..cli_options import parse_field_budget, parse_primary_view
     from .config import style_preset
 
     config = style_preset(args.preset)
@@ -99,13 +98,7 @@ def config_from_args(args):
     if args.primary_view is not None:
         config.views.primary_view = parse_primary_view(args.primary_view)
     if args.field_budget is not None:
-        if args.field_budget == "exact":
-            config.optim.field_budget = None
-        else:
-            try:
-                config.optim.field_budget = int(args.field_budget)
-            except ValueError:
-                raise InputError(f"--field-budget '{args.field_budget}': expected a number or 'exact'") from None
+        config.optim.field_budget = parse_field_budget(args.field_budget)
     if args.threshold is not None:
         config.within.mode, config.within.threshold = "mask", args.threshold
     return config
