@@ -33,26 +33,11 @@ SIZE = (1400, 860)
 
 # ---------------------------------------------------------------- in hl's Python
 def cow_run(work: Path) -> Path:
-    """A TargetGuidance run on pymeshlab's cow: the head, i.e. a ball around the tip of the highest horn."""
-    import numpy as np
+    """The viewer pictures' TargetGuidance run on pymeshlab's cow (its head), so both pages show the same region."""
+    sys.path.insert(0, str(Path(__file__).parent))
+    from viewer_screenshots import cow_run as viewer_cow_run
 
-    import hl
-
-    run = work / "cow-head"
-    if (run / "probabilities.npy").is_file():
-        return run
-    mesh = hl.load_mesh(cow_obj())
-    V = mesh.V
-    horn = V[np.argmax(V[:, 1])]
-    target = (np.linalg.norm(V - horn, axis=1) < 0.3 * np.ptp(V, axis=0).max()).astype(np.float32)
-    config = hl.preset("paper")
-    config.optim.iterations, config.optim.lr = 300, 2e-3
-    config.views.primary_view = (math.pi / 2, 0.3)
-    config.views.bank_size = 64
-    config.render.resolution = 160
-    hl.highlight(mesh, object="cow", region="head", config=config, guidance=hl.TargetGuidance(target), run_dir=run,
-                 overwrite=True)
-    return run
+    return viewer_cow_run(work)
 
 
 def cow_obj() -> Path:
