@@ -43,6 +43,10 @@ all saved cases, one row per data set and start:
 
     python benchmarks/bench_clicks.py --data human --start shrunk --skip 2 --limit 1 --save results/
     python benchmarks/bench_clicks.py --summary results/
+
+``--cache DIR`` keeps each wrong start's fitted run (one run directory per
+data set, start, mesh, fit length and thread count) and reuses it, so that
+a second protocol or setting on the same cases costs the clicks only.
 """
 
 from __future__ import annotations
@@ -136,7 +140,8 @@ def iou(mask, truth) -> float:
     return float((mask & truth).sum() / max((mask | truth).sum(), 1))
 
 
-def run_case(mesh, labels, part, start, guidance_choice, fit_iterations, options, protocol="centre", threads=0):
+def run_case(mesh, labels, part, start, guidance_choice, fit_iterations, options, protocol="centre", threads=0,
+             cache: Path | None = None):
     import hl
     from hl.guidance import TargetGuidance
 
@@ -149,7 +154,11 @@ def run_case(mesh, labels, part, start, guidance_choice, fit_iterations, options
     config.views.primary_view = (0.0, 0.0)
     config.render.resolution = 128
     config.threads = threads  # the refinements inherit it
-    result = hl.highlight(mesh, config=config, guidance=TargetGuidance(wrong), progress=False)
+    if cache is not None and (cache / "probabilities.npy").is_file():  # the same wrong fit as before
+        result, source = hl.load_run(cache), cache  # (refine continues a run directory, not a loaded mesh)
+    else:
+        result = source = hl.highlight(mesh, config=config, guidance=TargetGuidance(wrong), progress=False,
+                                       run_dir=cache)
     scores, seconds, optimising = {0: iou(result.mask, truth)}, [], []
     for k in range(1, max(REPORT_AT) + 1):
         earlier = result.field.meta.get("clicks") or {}
@@ -161,8 +170,8 @@ def run_case(mesh, labels, part, start, guidance_choice, fit_iterations, options
         vertex, inside = click
         guidance = TargetGuidance(wrong) if guidance_choice == "run" else "none"
         begin = time.perf_counter()
-        result = hl.refine(result, include=[vertex] if inside else [], exclude=[] if inside else [vertex],
-                           guidance=guidance, progress=False, **options)
+        result = source = hl.refine(source, include=[vertex] if inside else [], exclude=[] if inside else [vertex],
+                                    guidance=guidance, progress=False, **options)
         seconds.append(time.perf_counter() - begin)
         optimising.append(sum(h["seconds"] for h in result.history))
         scores[k] = iou(result.mask, truth)
@@ -244,6 +253,8 @@ def main():
     parser.add_argument("--threads", type=int, default=0,
                         help="torch CPU threads (default 0: torch's choice); on a crowded machine 1 wastes less")
     parser.add_argument("--save", type=Path, metavar="DIR", help="also write each case's row to DIR as JSON")
+    parser.add_argument("--cache", type=Path, metavar="DIR",
+                        help="keep each wrong start's fitted run in DIR and reuse it (the fit is most of a case's time)")
     parser.add_argument("--summary", type=Path, metavar="DIR", help="print the medians of the cases saved in DIR")
     args = parser.parse_args()
     if args.summary is not None:
@@ -260,8 +271,10 @@ def main():
     rows = []
     for name, path, labels, part in list(labelled_cases(args.data))[args.skip:args.skip + args.limit]:
         mesh = hl.load_mesh(path)
+        cache = None if args.cache is None else \
+            args.cache / f"{args.data}-{args.start}-{path.stem}-{args.fit_iterations}-threads{args.threads}"
         results = run_case(mesh, labels, part, args.start, args.guidance, args.fit_iterations, options,
-                           args.protocol, args.threads)
+                           args.protocol, args.threads, cache)
         rows.append(case_row(name, mesh, *results))
         scores = results[2]
         print(f"{name}: " + ", ".join(f"{k} {v:.3f}" for k, v in scores.items()), file=sys.stderr, flush=True)

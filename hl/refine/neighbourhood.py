@@ -23,7 +23,11 @@ agrees with it), and only as far as three pieces of evidence allow:
   inside a wholly wrong region clears all of it, a click near its edge a
   band along the edge.
 - **other clicks**: a vertex closer (in the same costs) to an opposite click
-  than to this one is left to that one, with the weight falling to 0 halfway.
+  than to this one is left to that one. The weight falls from 1, where the
+  vertex is nearer this click by ``BISECTOR`` of the two clicks' separation,
+  to 0 where it is equally near both; so two opposite clicks on neighbouring
+  vertices, one each side of a true edge, still each spread away from the
+  other (a ratio of the two distances would give both nothing).
 
 The field is then pulled towards the click's label on these vertices, with
 their weights, and held where it was everywhere else (``hold``): what the
@@ -44,6 +48,9 @@ MIN_DEPTH = 0.03
 SPREAD = 3.0
 #: The weight falls from 1 at the click's depth to 0 at this many times it.
 DEPTH_SLACK = 1.5
+#: Towards an opposite click the weight falls from 1 to 0 over this share of the two clicks' separation,
+#: reaching 0 where the vertex is equally near both.
+BISECTOR = 0.5
 #: Along the surface the weight is 1 up to 1 - 1/FLAT of the click's reach, then falls linearly to 0.
 FLAT = 2.0
 
@@ -146,9 +153,12 @@ def click_targets(surface: SurfaceGraph, include: np.ndarray, exclude: np.ndarra
                 sources = np.zeros(n, bool)
                 sources[clicks[others]] = True
                 opposite_distance[label] = _distances(surface.costs, sources, 2 * limit)
-            with np.errstate(invalid="ignore"):  # inf / inf where neither reaches: weight 0 there anyway
-                ratio = along / np.maximum(along + opposite_distance[label], 1e-30)
-            w *= np.clip(2.0 * (1.0 - 2.0 * np.nan_to_num(ratio, nan=1.0)), 0.0, 1.0)
+            opposite = opposite_distance[label]
+            separation = max(float(min(opposite[c], 2 * limit)), 1e-30)
+            with np.errstate(invalid="ignore"):  # inf - inf where neither reaches: weight 0 there anyway
+                nearer = opposite - along
+            nearer[np.isnan(nearer)] = -1.0
+            w *= np.clip(nearer / (BISECTOR * separation), 0.0, 1.0)
         w[c] = 1.0
         better = w > weight
         weight[better], target[better] = w[better], label

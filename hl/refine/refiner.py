@@ -41,6 +41,13 @@ GUIDANCE_CHOICES = ("run", "none")
 EXTRA_CLICK_ITERATIONS = 10
 #: ... up to this many times ``click_iterations`` in all.
 MAX_CLICK_FACTOR = 3
+#: The click-only learning rate ramps up over this many iterations: a fresh Adam's first steps move every
+#: weight by the full rate whatever its gradient, and the whole field lurches (measured: 4-6 times the
+#: collateral of the click's own reach at the first check, on PSB Human).
+CLICK_WARMUP = 10
+#: The extra click-only iterations stop once the best field checked is this many iterations old: a
+#: click the field cannot obey yet (next to an opposite one) gains nothing from more of the same.
+PATIENCE = 20
 #: The refinement checks the whole field every this many iterations (and at the end of each phase)
 #: and ends with the best field checked (see ``_Guard``).
 CHECK_EVERY = 10
@@ -413,8 +420,9 @@ def _optimise(highlighter, constraint, mlp, settings: RefineConfig, p_source: np
 
     def step():
         click_only = state.iteration < click_until
+        ramp = min(1.0, (state.iteration + 1) / CLICK_WARMUP)
         for group in optimizer.param_groups:
-            group["lr"] = settings.click_lr if click_only else settings.lr
+            group["lr"] = settings.click_lr * ramp if click_only else settings.lr
         if click_only or not renders:  # no rendering, no guidance
             loss, similarity = constraint.click_loss(generator)
             optimizer.zero_grad(set_to_none=True)
@@ -447,7 +455,8 @@ def _optimise(highlighter, constraint, mlp, settings: RefineConfig, p_source: np
     # more while a click is disobeyed, or while the latest field flips more than the best one checked (obeying
     # a click can drag the field beyond its reach for a while; the hold term pulls it back)
     while going and click_until and click_until < limit and (constraint.disobeyed()
-                                                             or (guard is not None and guard.behind())):
+                                                             or (guard is not None and guard.behind())) \
+            and not (guard is not None and guard.stalled(state.iteration, PATIENCE)):
         click_until = min(click_until + EXTRA_CLICK_ITERATIONS, limit)
         going = run(click_until, False)
     if going and settings.iterations:
@@ -514,6 +523,10 @@ class _Guard:
         if parts["score"] <= self.best_score:
             self.best_score, self.best_iteration = parts["score"], iteration
             self.best_state = copy.deepcopy(mlp.state_dict())
+
+    def stalled(self, iteration: int, patience: int) -> bool:
+        """Whether the best field checked is at least ``patience`` iterations older than ``iteration``."""
+        return iteration - self.best_iteration >= patience
 
     def behind(self) -> bool:
         """Whether the latest field checked scores worse than the best one."""

@@ -121,6 +121,20 @@ def test_a_spread_stops_before_an_opposite_click():
     assert label[bottom] == 1 and np.all(weight[(V[:, 1] < -0.1) & (label == 0)] == 0)
 
 
+def test_two_opposite_clicks_on_neighbouring_vertices_each_spread_away_from_the_other():
+    """A person clicking along a true edge puts an "in" and an "out" click side by side; neither may cancel the other."""
+    V, F, x = folded_sheet(False)
+    mask = x > 0.05  # the highlight's edge runs between the columns x = 0 and x = 0.1
+    inside = int(np.argmin(np.abs(x - 0.1) + np.abs(V[:, 1])))  # "out": just inside the highlight
+    outside = int(np.argmin(np.abs(x) + np.abs(V[:, 1])))  # "in": its neighbour just outside
+    both, label, _ = spread_of(V, F, mask, include=[outside], exclude=[inside])
+    for click, side, target, alone in ((outside, ~mask, 1, spread_of(V, F, mask, include=[outside])[0]),
+                                       (inside, mask, 0, spread_of(V, F, mask, exclude=[inside])[0])):
+        kept = both[side & (label == target)]
+        assert (alone[side] > 0).sum() > 1 and label[click] == target
+        assert kept.sum() >= 0.8 * alone[side].sum() and (kept > 0.5).sum() == (alone[side] > 0.5).sum()
+
+
 def folded_sheet(fold: bool):
     """A 21 x 21 grid, flat, or folded 90 degrees along its middle column into a concave corner."""
     u, v = np.meshgrid(np.linspace(-1, 1, 21), np.linspace(-1, 1, 21))
