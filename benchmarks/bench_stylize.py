@@ -102,7 +102,8 @@ def heldout_metrics(result, colors_t: np.ndarray, d_t: np.ndarray, n_views: int 
         return images.numpy(), hits
 
     got, hits_r = render(result.colors, result.displacement)
-    want, hits_t = render(colors_t, d_t)
+    # the truth as a result holds it (float32), so that a fit that lands on it scores inf
+    want, hits_t = render(np.asarray(colors_t, np.float32), np.asarray(d_t, np.float32))
     mse = float(np.mean((got - want) ** 2))
     covered = np.zeros(got.shape[0] * got.shape[2] * got.shape[3], bool)
     size = got.shape[2] * got.shape[3]
@@ -123,7 +124,10 @@ def heldout_metrics(result, colors_t: np.ndarray, d_t: np.ndarray, n_views: int 
         return n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
 
     cos = np.clip(np.einsum("ij,ij->i", face_normals(Vr), face_normals(Vt)), -1, 1)
-    return {"PSNR (dB)": 10 * math.log10(1 / mse), "PSNR object (dB)": 10 * math.log10(1 / mse_object),
+    def psnr(mse):
+        return math.inf if mse == 0 else 10 * math.log10(1 / mse)
+
+    return {"PSNR (dB)": psnr(mse), "PSNR object (dB)": psnr(mse_object),
             "colour RMSE": rmse, "displacement corr": corr, "normal error (deg, median)":
             float(np.degrees(np.median(np.arccos(cos)))), "seen vertices": len(seen)}
 

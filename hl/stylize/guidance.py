@@ -116,6 +116,16 @@ class StyleTargetGuidance:
         pulls the relief to darken or brighten pixels whose colour is not
         yet right (the albedo / shading ambiguity), which early in a fit
         moves the displacement away from the target.
+    same_face : bool
+        Compare only the pixels where the fit and the target see the same
+        face (default False: every pixel both cover). Where they see
+        different faces (occlusion edges, thin parts) the difference is
+        not one that the differentiated shading can remove.
+    geometry_weight : float
+        Weight of the gray (relief) term against the coloured term
+        (default 1). The two terms share the field's trunk; the relief's
+        signal, a shading change of a few percent, is otherwise small
+        beside the colours'.
 
     The loss is the mean squared difference of the coloured renders plus
     that of the gray renders, on the pixels where both the fit and the
@@ -134,10 +144,15 @@ class StyleTargetGuidance:
     needs_colored = True
     needs_gray = True
 
-    def __init__(self, colors, displacement=None, positions=None, decouple: bool = True):
+    def __init__(self, colors, displacement=None, positions=None, decouple: bool = True, same_face: bool = False,
+                 geometry_weight: float = 1.0):
         from ..errors import InputError
 
         self.decouple = bool(decouple)
+        self.same_face = bool(same_face)
+        self.geometry_weight = float(geometry_weight)
+        if not (np.isfinite(self.geometry_weight) and self.geometry_weight >= 0):
+            raise InputError("the geometry weight must be a finite number >= 0")
         self.target_colors = np.asarray(colors, dtype=np.float32)
         if self.target_colors.ndim != 2 or self.target_colors.shape[1] != 3 or not np.all(
                 np.isfinite(self.target_colors)) or self.target_colors.min() < 0 or self.target_colors.max() > 1:
@@ -180,8 +195,10 @@ class StyleTargetGuidance:
 
     def loss(self, colored, gray, hits, generator):
         target_colored, target_gray, target_hits = self.target_images(hits)
-        both = self._covered(hits) * self._covered(target_hits)
-        mse = torch.mean((colored - target_colored) ** 2 * both) + torch.mean((gray - target_gray) ** 2 * both)
+        both = self._same_face(hits, target_hits) if self.same_face else \
+            self._covered(hits) * self._covered(target_hits)
+        mse = torch.mean((colored - target_colored) ** 2 * both) + \
+            self.geometry_weight * torch.mean((gray - target_gray) ** 2 * both)
         return mse, -float(mse.detach())
 
     def _covered(self, hits) -> torch.Tensor:
@@ -191,6 +208,15 @@ class StyleTargetGuidance:
         for i, h in enumerate(hits):
             mask[i, h.pixels] = 1.0
         return mask.view(len(hits), 1, size, size)
+
+    def _same_face(self, hits, target_hits) -> torch.Tensor:
+        """(B, 1, R, R) float32: 1 where a view's pixel sees the same face in the fit and in the target."""
+        size = self.renderer.render.resolution
+        faces = torch.full((2, len(hits), size * size), -1, dtype=torch.int64, device=self.zero.device)
+        for k, views in enumerate((hits, target_hits)):
+            for i, h in enumerate(views):
+                faces[k, i, h.pixels] = h.fid
+        return ((faces[0] == faces[1]) & (faces[0] >= 0)).to(torch.float32).view(len(hits), 1, size, size)
 
     def score_views(self, images):
         return None
