@@ -4,7 +4,9 @@
 style (a colour pattern with a smooth and a high-frequency part, plus
 Gaussian bumps of 1 % of the bounding-box diagonal along the normal) is fitted
 with ``StyleTargetGuidance`` through the same renderer, views and optimiser
-as a CLIP run (paper preset, no CLIP). Then, on 8 views *not used in fitting*
+as a CLIP run (paper preset but the learning rate, no CLIP; the target loss
+compares the pixels where fit and target see the same face, its gray term
+weighted ``--geometry-weight``). Then, on 8 views *not used in fitting*
 (same distribution, another seed): PSNR of the coloured renders (whole image,
 and on the object's pixels only), per-vertex colour RMSE on the vertices
 those views see, the correlation of recovered and true displacement there,
@@ -48,6 +50,7 @@ MESHES = {
     "human": ("labelled/psb/Human/9.off", "y"),
     "spot": ("demo/spot.obj", "y"),
     "candle": ("demo/candle.obj", "y"),
+    "knight": ("demo/decimated-knight.off", "y"),
 }
 #: Height of the target's bumps: a share of the bounding-box diagonal.
 BUMP_HEIGHT = 0.01
@@ -132,7 +135,8 @@ def heldout_metrics(result, colors_t: np.ndarray, d_t: np.ndarray, n_views: int 
             float(np.degrees(np.median(np.arccos(cos)))), "seen vertices": len(seen)}
 
 
-def recovery(name: str, iterations: int, resolution: int, budget, seed: int, lr: float, threads: int) -> dict:
+def recovery(name: str, iterations: int, resolution: int, budget, seed: int, lr: float, threads: int,
+             geometry_weight: float = 1.0, same_face: bool = False) -> dict:
     import hl
     from hl.normalize import Normalizer
 
@@ -147,7 +151,8 @@ def recovery(name: str, iterations: int, resolution: int, budget, seed: int, lr:
     config.render.resolution = resolution
     config.views.primary_view = (0.0, 0.0)
     t0 = time.perf_counter()
-    result = hl.stylize(mesh, config=config, guidance=hl.StyleTargetGuidance(colors_t, d_t), progress="none")
+    guidance = hl.StyleTargetGuidance(colors_t, d_t, same_face=same_face, geometry_weight=geometry_weight)
+    result = hl.stylize(mesh, config=config, guidance=guidance, progress="none")
     seconds = time.perf_counter() - t0
     row = {"mesh": name, "vertices": mesh.n_vertices, "faces": mesh.n_faces,
            "anchors": "exact" if budget is None or mesh.n_vertices <= budget else budget, "iterations": iterations}
@@ -248,6 +253,12 @@ def main():
     r.add_argument("--lr", type=float, default=5e-3,
                    help="Adam's starting rate (default 5e-3: Text2Mesh's 5e-4 is for CLIP's loss; with the image "
                         "loss it left the colour RMSE at 0.145 after 120 iterations on the dog, 5e-3 at 0.048)")
+    r.add_argument("--geometry-weight", type=float, default=64.0,
+                   help="weight of the gray (relief) term of StyleTargetGuidance (default 64; 1 left the displacement "
+                        "correlation on the dog at 0.62 after 400 iterations, 64 at 0.96)")
+    r.add_argument("--pixels", choices=["same-face", "both-covered"], default="same-face",
+                   help="pixels the target loss compares: where fit and target see the same face (default), or "
+                        "every pixel both cover")
     r.add_argument("--threads", type=int, default=1,
                    help="torch threads (default 1: on a shared 2-core CPU two threads spent most of an iteration "
                         "waiting on each other, 2.8 s against 0.5 s; run two processes instead)")
@@ -271,9 +282,11 @@ def main():
             raise SystemExit(f"{DATA}: the shared meshes are not here; the recovery benchmark needs them")
         rows = []
         for name in args.meshes:
-            rows.append(recovery(name, args.iterations, args.resolution, budget, args.seed, args.lr, args.threads))
+            rows.append(recovery(name, args.iterations, args.resolution, budget, args.seed, args.lr, args.threads,
+                                 args.geometry_weight, args.pixels == "same-face"))
             print(json.dumps(rows[-1]), file=sys.stderr, flush=True)
-        print_table(rows, f"Recovery of a known style through the renderer (StyleTargetGuidance, paper preset but "
+        print_table(rows, f"Recovery of a known style through the renderer (StyleTargetGuidance with geometry "
+                          f"weight {args.geometry_weight:g} on {args.pixels} pixels, paper preset but "
                           f"lr {args.lr:g}, {args.resolution} px, field budget {args.field_budget}, "
                           f"{args.threads} thread(s); metrics on 8 held-out views)")
         return
