@@ -245,7 +245,7 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="what", required=True)
     r = sub.add_parser("recovery")
-    r.add_argument("--meshes", nargs="+", default=["dog", "camel", "human", "spot"], choices=sorted(MESHES))
+    r.add_argument("--meshes", nargs="+", default=["knight", "human", "dog", "camel"], choices=sorted(MESHES))
     r.add_argument("--iterations", type=int, default=1500)
     r.add_argument("--resolution", type=int, default=224)
     r.add_argument("--field-budget", default="4096", help="number or 'exact'")
@@ -254,8 +254,8 @@ def main():
                    help="Adam's starting rate (default 5e-3: Text2Mesh's 5e-4 is for CLIP's loss; with the image "
                         "loss it left the colour RMSE at 0.145 after 120 iterations on the dog, 5e-3 at 0.048)")
     r.add_argument("--geometry-weight", type=float, default=64.0,
-                   help="weight of the gray (relief) term of StyleTargetGuidance (default 64; 1 left the displacement "
-                        "correlation on the dog at 0.62 after 400 iterations, 64 at 0.96)")
+                   help="weight of the gray (relief) term of StyleTargetGuidance (default 64; dog, 400 iterations, "
+                        "same-face pixels: displacement correlation 0.639 at weight 1, 0.9998 at 64)")
     r.add_argument("--pixels", choices=["same-face", "both-covered"], default="same-face",
                    help="pixels the target loss compares: where fit and target see the same face (default), or "
                         "every pixel both cover")
