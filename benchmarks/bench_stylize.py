@@ -4,7 +4,9 @@
 style (a colour pattern with a smooth and a high-frequency part, plus
 Gaussian bumps of 1 % of the bounding-box diagonal along the normal) is fitted
 with ``StyleTargetGuidance`` through the same renderer, views and optimiser
-as a CLIP run (paper preset, no CLIP). Then, on 8 views *not used in fitting*
+as a CLIP run (paper preset but the learning rate, no CLIP; the target loss
+compares the pixels where fit and target see the same face, its gray term
+weighted ``--geometry-weight``). Then, on 8 views *not used in fitting*
 (same distribution, another seed): PSNR of the coloured renders (whole image,
 and on the object's pixels only), per-vertex colour RMSE on the vertices
 those views see, the correlation of recovered and true displacement there,
@@ -48,6 +50,7 @@ MESHES = {
     "human": ("labelled/psb/Human/9.off", "y"),
     "spot": ("demo/spot.obj", "y"),
     "candle": ("demo/candle.obj", "y"),
+    "knight": ("demo/decimated-knight.off", "y"),
 }
 #: Height of the target's bumps: a share of the bounding-box diagonal.
 BUMP_HEIGHT = 0.01
@@ -102,7 +105,8 @@ def heldout_metrics(result, colors_t: np.ndarray, d_t: np.ndarray, n_views: int 
         return images.numpy(), hits
 
     got, hits_r = render(result.colors, result.displacement)
-    want, hits_t = render(colors_t, d_t)
+    # the truth as a result holds it (float32), so that a fit that lands on it scores inf
+    want, hits_t = render(np.asarray(colors_t, np.float32), np.asarray(d_t, np.float32))
     mse = float(np.mean((got - want) ** 2))
     covered = np.zeros(got.shape[0] * got.shape[2] * got.shape[3], bool)
     size = got.shape[2] * got.shape[3]
@@ -123,12 +127,16 @@ def heldout_metrics(result, colors_t: np.ndarray, d_t: np.ndarray, n_views: int 
         return n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
 
     cos = np.clip(np.einsum("ij,ij->i", face_normals(Vr), face_normals(Vt)), -1, 1)
-    return {"PSNR (dB)": 10 * math.log10(1 / mse), "PSNR object (dB)": 10 * math.log10(1 / mse_object),
+    def psnr(mse):
+        return math.inf if mse == 0 else 10 * math.log10(1 / mse)
+
+    return {"PSNR (dB)": psnr(mse), "PSNR object (dB)": psnr(mse_object),
             "colour RMSE": rmse, "displacement corr": corr, "normal error (deg, median)":
             float(np.degrees(np.median(np.arccos(cos)))), "seen vertices": len(seen)}
 
 
-def recovery(name: str, iterations: int, resolution: int, budget, seed: int, lr: float, threads: int) -> dict:
+def recovery(name: str, iterations: int, resolution: int, budget, seed: int, lr: float, threads: int,
+             geometry_weight: float = 1.0, same_face: bool = False) -> dict:
     import hl
     from hl.normalize import Normalizer
 
@@ -143,7 +151,8 @@ def recovery(name: str, iterations: int, resolution: int, budget, seed: int, lr:
     config.render.resolution = resolution
     config.views.primary_view = (0.0, 0.0)
     t0 = time.perf_counter()
-    result = hl.stylize(mesh, config=config, guidance=hl.StyleTargetGuidance(colors_t, d_t), progress="none")
+    guidance = hl.StyleTargetGuidance(colors_t, d_t, same_face=same_face, geometry_weight=geometry_weight)
+    result = hl.stylize(mesh, config=config, guidance=guidance, progress="none")
     seconds = time.perf_counter() - t0
     row = {"mesh": name, "vertices": mesh.n_vertices, "faces": mesh.n_faces,
            "anchors": "exact" if budget is None or mesh.n_vertices <= budget else budget, "iterations": iterations}
@@ -236,7 +245,7 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="what", required=True)
     r = sub.add_parser("recovery")
-    r.add_argument("--meshes", nargs="+", default=["dog", "camel", "human", "spot"], choices=sorted(MESHES))
+    r.add_argument("--meshes", nargs="+", default=["knight", "human", "dog", "camel"], choices=sorted(MESHES))
     r.add_argument("--iterations", type=int, default=1500)
     r.add_argument("--resolution", type=int, default=224)
     r.add_argument("--field-budget", default="4096", help="number or 'exact'")
@@ -244,6 +253,12 @@ def main():
     r.add_argument("--lr", type=float, default=5e-3,
                    help="Adam's starting rate (default 5e-3: Text2Mesh's 5e-4 is for CLIP's loss; with the image "
                         "loss it left the colour RMSE at 0.145 after 120 iterations on the dog, 5e-3 at 0.048)")
+    r.add_argument("--geometry-weight", type=float, default=64.0,
+                   help="weight of the gray (relief) term of StyleTargetGuidance (default 64; dog, 400 iterations, "
+                        "same-face pixels: displacement correlation 0.639 at weight 1, 0.9998 at 64)")
+    r.add_argument("--pixels", choices=["same-face", "both-covered"], default="same-face",
+                   help="pixels the target loss compares: where fit and target see the same face (default), or "
+                        "every pixel both cover")
     r.add_argument("--threads", type=int, default=1,
                    help="torch threads (default 1: on a shared 2-core CPU two threads spent most of an iteration "
                         "waiting on each other, 2.8 s against 0.5 s; run two processes instead)")
@@ -267,9 +282,11 @@ def main():
             raise SystemExit(f"{DATA}: the shared meshes are not here; the recovery benchmark needs them")
         rows = []
         for name in args.meshes:
-            rows.append(recovery(name, args.iterations, args.resolution, budget, args.seed, args.lr, args.threads))
+            rows.append(recovery(name, args.iterations, args.resolution, budget, args.seed, args.lr, args.threads,
+                                 args.geometry_weight, args.pixels == "same-face"))
             print(json.dumps(rows[-1]), file=sys.stderr, flush=True)
-        print_table(rows, f"Recovery of a known style through the renderer (StyleTargetGuidance, paper preset but "
+        print_table(rows, f"Recovery of a known style through the renderer (StyleTargetGuidance with geometry "
+                          f"weight {args.geometry_weight:g} on {args.pixels} pixels, paper preset but "
                           f"lr {args.lr:g}, {args.resolution} px, field budget {args.field_budget}, "
                           f"{args.threads} thread(s); metrics on 8 held-out views)")
         return
