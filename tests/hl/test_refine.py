@@ -135,7 +135,11 @@ def test_hl_refine_cli_with_the_tiny_random_clip(tmp_path, capsys):
     refined = hl.load_run(out)
     assert obeyed(refined.p, include, exclude)
     config = json.loads((out / "config.json").read_text())
-    assert config["clip"] == "hl-tiny:random" and config["optim"]["iterations"] == RefineConfig().click_iterations + 3
+    # the config records the iterations run: the click-only ones (more than the default while a click was
+    # disobeyed) and the 3 guided ones
+    click_only = refined.field.meta["clicks"]["click_iterations"]
+    assert click_only >= RefineConfig().click_iterations and len((out / "log.csv").read_text().splitlines()) - 1 == click_only + 3
+    assert config["clip"] == "hl-tiny:random" and config["optim"]["iterations"] == click_only + 3
     assert refined.field.meta["guidance"] == "clip"  # refined with the run's own CLIP guidance
     assert json.loads((out / "run.json").read_text())["clicks"]["guided_iterations"] == 3
     # the next refinement's default name does not overwrite this one
