@@ -150,11 +150,29 @@ def test_moving_the_threshold_in_the_page_changes_the_share_shown(page, viewer):
         raise AssertionError(f"{error}: {before} highlight pixels before, then {seen[-3:]}") from None
 
 
+def _settled_camera(client, quiet: float = 1.0, timeout: float = 30.0):
+    """The client's camera once its pose, field of view and image size have not changed for ``quiet`` seconds."""
+    def state():
+        c = client.camera
+        return (tuple(np.round(c.wxyz, 6)), tuple(np.round(c.position, 6)), round(c.fov, 6), c.image_width,
+                c.image_height)
+
+    last, since, end = state(), time.monotonic(), time.monotonic() + timeout
+    while time.monotonic() < end:
+        time.sleep(0.2)
+        now = state()
+        if now != last:
+            last, since = now, time.monotonic()
+        elif time.monotonic() - since >= quiet:
+            break
+    return client.camera
+
+
 def test_a_click_on_the_mesh_registers_the_vertex_under_the_cursor(page, viewer):
     from viser.transforms import SO3
 
     client = next(iter(viewer.server.get_clients().values()))
-    cam = client.camera
+    cam = _settled_camera(client)  # the page may still be sizing its canvas: project with the camera it will keep
     R, eye = SO3(cam.wxyz).as_matrix(), np.asarray(cam.position)
     w, h = cam.image_width, cam.image_height
     f = (h / 2) / math.tan(cam.fov / 2)
