@@ -120,34 +120,41 @@ def test_the_page_shows_the_mesh_in_the_highlight_colour(page):
 
 def test_moving_the_threshold_in_the_page_changes_the_share_shown(page, viewer):
     p = viewer.items[0].p
+    _, seen_v = _camera_view(viewer, _settled_camera(next(iter(viewer.server.get_clients().values()))))
     before = _highlight_pixels(screenshot(page)).sum()
     start = 100 * (p >= 0.5).mean()
     sync_api.expect(page.get_by_text(f"{start:.1f}% of vertices")).to_be_visible()
-    # Move to the threshold that changes the share most: the short fit's p is far from its ramp and
-    # differs between CPUs, so a fixed threshold may move few vertices on one machine and many on another.
-    steps = np.arange(-49, 50)
-    shares = np.array([100 * (p >= 0.5 + k / 100).mean() for k in steps])
-    k = int(steps[np.argmax(np.abs(shares - start))])
-    threshold, share = 0.5 + k / 100, shares[np.argmax(np.abs(shares - start))]
-    assert abs(share - start) >= 10, "the fixture's run should have a soft region"
-    slider = page.get_by_role("slider").first  # the threshold comes first in the panel
-    assert slider.get_attribute("aria-valuenow") == "0.5"
-    slider.focus()
-    for _ in range(abs(k)):
-        page.keyboard.press("ArrowRight" if k > 0 else "ArrowLeft")  # steps of 0.01
-    _wait(lambda: math.isclose(viewer.threshold, threshold), 20, "the threshold to reach the server")
+    # Move to the threshold that recolours most of what the camera sees: the short fit's p is far from
+    # its ramp and differs between CPUs, and a threshold that moves many vertices on the far side moves
+    # few pixels.
+    steps = np.arange(1, 100) / 100
+    in_sight = np.array([(p[seen_v] >= t).sum() for t in steps])
+    wanted = steps[np.argmax(np.abs(in_sight - (p[seen_v] >= 0.5).sum()))]
+    assert viewer.threshold == 0.5
+    # Click the slider's track, as a mouse user does. (Arrow keys on the focused slider also reach
+    # viser's keyboard camera controls, which turn the camera while a key is down.)
+    track = page.locator(".mantine-Slider-track").first.bounding_box()
+    page.mouse.click(track["x"] + wanted * track["width"], track["y"] + track["height"] / 2)
+    _wait(lambda: abs(viewer.threshold - wanted) < 0.025, 20, "the threshold to reach the server")
+    threshold = viewer.threshold
+    assert float(page.get_by_role("slider").first.get_attribute("aria-valuenow")) == threshold
+    share = 100 * (p >= threshold).mean()
     sync_api.expect(page.get_by_text(f"{share:.1f}% of vertices")).to_be_visible()
-    grew, seen = share > start, []
+    expected = (p[seen_v] >= threshold).sum() / (p[seen_v] >= 0.5).sum()  # highlighted in sight, after / before
+    assert abs(expected - 1) >= 0.2, "the fixture's run should have a soft region in sight"
+    # the highlighted pixels move at least half as far as the highlighted vertices in sight
+    bound, seen = before * (1 + (expected - 1) / 2), []
 
     def recoloured():
         seen.append(int(_highlight_pixels(screenshot(page)).sum()))
-        return seen[-1] > 1.1 * before if grew else 0 < seen[-1] < 0.9 * before
+        return seen[-1] > bound if expected > 1 else 0 < seen[-1] < bound
 
     # the page parses the new mesh asynchronously, in software WebGL: allow a loaded machine a minute
     try:
         _wait(recoloured, 60, "the mesh to be recoloured")
     except AssertionError as error:
-        raise AssertionError(f"{error}: {before} highlight pixels before, then {seen[-3:]}") from None
+        raise AssertionError(f"{error}: {before} highlight pixels before, then {seen[-3:]}, wanted past "
+                             f"{bound:.0f} ({expected:.2f} as many highlighted vertices in sight)") from None
 
 
 def _settled_camera(client, quiet: float = 1.0, timeout: float = 30.0):
@@ -168,11 +175,14 @@ def _settled_camera(client, quiet: float = 1.0, timeout: float = 30.0):
     return client.camera
 
 
-def test_a_click_on_the_mesh_registers_the_vertex_under_the_cursor(page, viewer):
+def _camera_view(viewer, cam) -> tuple[np.ndarray, np.ndarray]:
+    """Where the camera puts each vertex of the first item, and which ones it sees.
+
+    Returns (n, 2) float pixel positions and the indices of the vertices that a ray cast from the eye
+    hits first, well inside the scene area.
+    """
     from viser.transforms import SO3
 
-    client = next(iter(viewer.server.get_clients().values()))
-    cam = _settled_camera(client)  # the page may still be sizing its canvas: project with the camera it will keep
     R, eye = SO3(cam.wxyz).as_matrix(), np.asarray(cam.position)
     w, h = cam.image_width, cam.image_height
     f = (h / 2) / math.tan(cam.fov / 2)
@@ -180,19 +190,24 @@ def test_a_click_on_the_mesh_registers_the_vertex_under_the_cursor(page, viewer)
     world = scene.U + scene.offset
     local = (world - eye) @ R  # camera frame: x right, y down, z forward (OpenCV, as viser reports it)
     pixels = np.stack([local[:, 0] / local[:, 2] * f + w / 2, local[:, 1] / local[:, 2] * f + h / 2], axis=1)
-    # a vertex that the camera sees (our own ray cast hits it first), well inside the scene area
     mesh = trimesh.Trimesh(world, viewer.items[0].F, process=False)
-    centre = pixels[local[:, 2] > 0].mean(axis=0)
-    order = np.argsort(np.linalg.norm(pixels - centre, axis=1))
-    chosen = None
-    for v in order[:200]:
-        direction = world[v] - eye
-        hit, _, tri = mesh.ray.intersects_location([eye], [direction / np.linalg.norm(direction)],
-                                                   multiple_hits=False)
-        if len(tri) and np.linalg.norm(hit[0] - world[v]) < 1e-4 and pixels[v, 0] < SCENE_RIGHT - 40:
-            chosen = int(v)
-            break
-    assert chosen is not None
+    direction = world - eye
+    direction /= np.linalg.norm(direction, axis=1, keepdims=True)
+    hit, ray, _ = mesh.ray.intersects_location(np.repeat(eye[None], len(world), 0), direction, multiple_hits=False)
+    first = np.full(len(world), np.inf)
+    first[ray] = np.linalg.norm(hit - world[ray], axis=1)
+    inside = (local[:, 2] > 0) & (pixels[:, 0] > 40) & (pixels[:, 0] < SCENE_RIGHT - 40) & \
+             (pixels[:, 1] > 40) & (pixels[:, 1] < HEIGHT - 40)
+    return pixels, np.flatnonzero((first < 1e-4) & inside)
+
+
+def test_a_click_on_the_mesh_registers_the_vertex_under_the_cursor(page, viewer):
+    cam = _settled_camera(next(iter(viewer.server.get_clients().values())))
+    # the page may still be sizing its canvas: project with the camera it will keep
+    pixels, seen = _camera_view(viewer, cam)
+    # a vertex that the camera sees, near the middle of what it sees
+    centre = pixels[seen].mean(axis=0)
+    chosen = int(seen[np.argmin(np.linalg.norm(pixels[seen] - centre, axis=1))])
 
     page.get_by_role("button", name="mark in").click()
     _wait(lambda: viewer.click_mode == "mark in", 10, "the click mode")
