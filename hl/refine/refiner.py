@@ -387,7 +387,8 @@ def refine(source, include=(), exclude=(), *, include_points=None, exclude_point
         if run_dir is not None:
             runs.write_run(run_dir, result, highlighter, complete=complete)
             clock.lap("write")
-            runs.update_run_record(run_dir, seconds=clock.rounded())
+            # the clicks as run: click-only iterations actually done, and the guard's checks
+            runs.update_run_record(run_dir, seconds=clock.rounded(), clicks=record["clicks"])
         if not complete:
             raise Interrupted(result, None)
     log.info("%s", clock.summary(len(clicks_in) + len(clicks_out), len(targets.vertices), click_only,

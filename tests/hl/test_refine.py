@@ -141,7 +141,9 @@ def test_hl_refine_cli_with_the_tiny_random_clip(tmp_path, capsys):
     assert click_only >= RefineConfig().click_iterations and len((out / "log.csv").read_text().splitlines()) - 1 == click_only + 3
     assert config["clip"] == "hl-tiny:random" and config["optim"]["iterations"] == click_only + 3
     assert refined.field.meta["guidance"] == "clip"  # refined with the run's own CLIP guidance
-    assert json.loads((out / "run.json").read_text())["clicks"]["guided_iterations"] == 3
+    recorded = json.loads((out / "run.json").read_text())["clicks"]
+    assert recorded["guided_iterations"] == 3 and recorded["click_iterations"] == click_only
+    assert recorded["guard"] == refined.field.meta["clicks"]["guard"]
     # the next refinement's default name does not overwrite this one
     assert hl.refine.refined_run_dir(source).name == "ball-top-refined-2"
 
