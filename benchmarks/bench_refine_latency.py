@@ -37,7 +37,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import print_table  # noqa: E402
+from common import print_table, speed_probe  # noqa: E402
 
 
 def pick_clicks(mask: np.ndarray, k: int, seed: int = 0) -> list[tuple[int, bool]]:
@@ -121,6 +121,7 @@ def main():
 
     mask = hl.load_run(args.run).mask
     clicks = pick_clicks(mask, max(args.clicks, args.repeats))
+    probe = speed_probe()
     with tempfile.TemporaryDirectory() as scratch:
         if args.repeats:
             rows = cli_rows(args.run, clicks, args, Path(scratch))
@@ -129,6 +130,8 @@ def main():
             rows = session_rows(args.run, clicks[:args.clicks], args)
             print_table(rows, f"{args.clicks} successive clicks in one process ({args.iterations} guided iterations "
                               f"each; the first prepares the session)")
+    print(f"\nmachine speed probe (common.speed_probe: 20 fp32 1024x1024 matrix products): {probe:.2f} s before, "
+          f"{speed_probe():.2f} s after")
 
 
 if __name__ == "__main__":

@@ -34,6 +34,21 @@ def labelled_cases(data: str):
             yield f"airplane {mesh.stem} wings", mesh, labels, 1
 
 
+def speed_probe(repeats: int = 20, size: int = 1024) -> float:
+    """Seconds for ``repeats`` fp32 products of two (size, size) matrices with torch: how fast the machine is now.
+
+    Printed beside timings so that runs on a machine whose speed drifts (a shared VM: the same
+    probe took 0.62 s and 1.1 s within one minute here) can be read against each other.
+    """
+    import torch
+
+    a = torch.randn(size, size)
+    begin = time.perf_counter()
+    for _ in range(repeats):
+        a @ a
+    return time.perf_counter() - begin
+
+
 def bumpy_sphere(n_faces: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """A UV sphere with about ``n_faces`` triangles and smooth random bumps.
 
