@@ -250,6 +250,8 @@ def main():
     parser.add_argument("--click-iterations", type=int, default=None,
                         help="click-only refinement iterations per click (default: hl.refine's)")
     parser.add_argument("--reach", type=float, default=None, help="farthest a click spreads (default: hl.refine's)")
+    parser.add_argument("--depth-slack", type=float, default=None,
+                        help="how much deeper than a click it spreads, > 1 (default: hl.refine.neighbourhood's)")
     parser.add_argument("--threads", type=int, default=0,
                         help="torch CPU threads (default 0: torch's choice); on a crowded machine 1 wastes less")
     parser.add_argument("--save", type=Path, metavar="DIR", help="also write each case's row to DIR as JSON")
@@ -264,10 +266,18 @@ def main():
     import hl
 
     logging.getLogger("hl").setLevel(logging.ERROR)
+    if args.depth_slack is not None:  # a constant of the spread, not an option of hl.refine: set it here
+        if not args.depth_slack > 1:
+            raise SystemExit("--depth-slack must be > 1")
+        import hl.refine.neighbourhood
+
+        hl.refine.neighbourhood.DEPTH_SLACK = args.depth_slack
     options = {name: getattr(args, name) for name in ("iterations", "click_iterations", "reach")
                if getattr(args, name) is not None}
     setting = {"data": args.data, "start": args.start, "protocol": args.protocol, "guidance": args.guidance,
                **{name: options.get(name, "default") for name in ("iterations", "click_iterations", "reach")}}
+    if args.depth_slack is not None:
+        setting["depth_slack"] = args.depth_slack
     rows = []
     for name, path, labels, part in list(labelled_cases(args.data))[args.skip:args.skip + args.limit]:
         mesh = hl.load_mesh(path)
