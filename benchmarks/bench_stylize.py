@@ -17,11 +17,16 @@ displaced surface (faces seen).
 the bare CLIP forward + backward of the same images (9 terms x 5 views = 45
 with the paper preset, one batch), with ``ViT-B-32:random``, on bumpy spheres
 of about 5k, 100k and 1M faces, per CLIP precision; its parts; the projected
-time of a paper-length run (1500 iterations).
+time of a paper-length run (1500 iterations). The scene of the displaced
+mesh is rebuilt as hl chooses by size (every iteration below 250k faces,
+every 4 above: embreex has no refit, a rebuild is a new scene, 2 s at 1M
+faces) or every ``--raster-every k`` iterations; for k > 1 the iteration is
+timed without the rebuild and the rebuild's time over k is added.
 
     python benchmarks/bench_stylize.py recovery                      # 4 meshes, 1500 iterations
     python benchmarks/bench_stylize.py recovery --meshes dog --iterations 300 --resolution 96
     python benchmarks/bench_stylize.py cost --sizes 5000 --precisions fp32 --repeats 3
+    python benchmarks/bench_stylize.py cost --sizes 1000000 --precisions fp32 --raster-every 1
 """
 
 from __future__ import annotations
@@ -40,7 +45,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).parent))
 
-from common import bumpy_sphere, paired_times, print_table  # noqa: E402
+from common import bumpy_sphere, paired_times, print_table, speed_probe  # noqa: E402
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
 #: name -> (path under ../shared/data, up axis)
@@ -136,7 +141,7 @@ def heldout_metrics(result, colors_t: np.ndarray, d_t: np.ndarray, n_views: int 
 
 
 def recovery(name: str, iterations: int, resolution: int, budget, seed: int, lr: float, threads: int,
-             geometry_weight: float = 1.0, same_face: bool = False) -> dict:
+             geometry_weight: float = 1.0, same_face: bool = False, raster_every: int = 0) -> dict:
     import hl
     from hl.normalize import Normalizer
 
@@ -149,6 +154,7 @@ def recovery(name: str, iterations: int, resolution: int, budget, seed: int, lr:
     config.optim.lr = lr
     config.optim.checkpoint_every = 0
     config.render.resolution = resolution
+    config.render.raster_every = raster_every
     config.views.primary_view = (0.0, 0.0)
     t0 = time.perf_counter()
     guidance = hl.StyleTargetGuidance(colors_t, d_t, same_face=same_face, geometry_weight=geometry_weight)
@@ -167,7 +173,7 @@ def recovery(name: str, iterations: int, resolution: int, budget, seed: int, lr:
 # -- cost ---------------------------------------------------------------------------------------------
 
 def measure_cost(n_faces: int, clip_spec: str, repeats: int, precision: str, budget, preset: str,
-                 warmup: int = 1) -> dict:
+                 warmup: int = 1, raster_every: int = 0) -> dict:
     import torch
 
     import hl
@@ -178,9 +184,11 @@ def measure_cost(n_faces: int, clip_spec: str, repeats: int, precision: str, bud
                              device="cpu")
     config.optim.field_budget = budget
     config.views.primary_view = (0.0, 0.0)
+    config.render.raster_every = raster_every
     t0 = time.perf_counter()
     s = Stylizer((V, F), config, progress="none")
     t_init = time.perf_counter() - t0
+    raster_every = s.config.render.raster_every  # 0 (automatic) resolved by the mesh's size
     mlp, optimizer, generator = s.new_state()
     clip, guidance = s.guidance.clip, s.guidance
     angles = s.draw_views(generator)
@@ -197,7 +205,9 @@ def measure_cost(n_faces: int, clip_spec: str, repeats: int, precision: str, bud
     counter = [0]
 
     def iteration():
-        s.step(mlp, optimizer, generator, counter[0])  # counter 0, 1, ...: rebuilds every iteration (raster_every 1)
+        # raster_every 1: every step rebuilds the scene. Else steps that do not (iteration 1 mod k), and the
+        # rebuild's cost, timed apart, is added divided by k: k paired steps each would take k times as long.
+        s.step(mlp, optimizer, generator, counter[0] if raster_every == 1 else 1)
         counter[0] += 1
 
     parts: dict[str, list] = {}
@@ -224,12 +234,15 @@ def measure_cost(n_faces: int, clip_spec: str, repeats: int, precision: str, bud
 
     from hl.loop import deterministic
 
+    probe = speed_probe()
     with deterministic(torch.device("cpu")):
         t_clip, t_iter = paired_times(bare_clip, iteration, repeats, warmup=warmup)
         for _ in range(max(1, repeats // 2)):
             instrumented()
+    rebuild = 0.0 if raster_every == 1 else statistics.median(parts["scene rebuild"]) / raster_every
+    t_iter = [t + rebuild for t in t_iter]
     row = {"faces": len(F), "precision": s.config.precision, "vertices": len(V),
-           "field points": len(s.anchor_points), "CLIP images": len(images)}
+           "field points": len(s.anchor_points), "CLIP images": len(images), "scene rebuilt every": raster_every}
     row["ratio"] = statistics.median(i / c for c, i in zip(t_clip, t_iter))
     t_clip, t_iter = statistics.median(t_clip), statistics.median(t_iter)
     row["bare CLIP f+b (s)"], row["iteration (s)"] = t_clip, t_iter
@@ -238,6 +251,7 @@ def measure_cost(n_faces: int, clip_spec: str, repeats: int, precision: str, bud
     row["setup (s)"] = t_init
     row["1500 its (h)"] = (t_init + 1500 * t_iter) / 3600
     row["peak RSS (GB)"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e6
+    row["speed probe before/after (s)"] = f"{probe:.2f}/{speed_probe():.2f}"
     return row
 
 
@@ -262,6 +276,9 @@ def main():
     r.add_argument("--threads", type=int, default=1,
                    help="torch threads (default 1: on a shared 2-core CPU two threads spent most of an iteration "
                         "waiting on each other, 2.8 s against 0.5 s; run two processes instead)")
+    r.add_argument("--raster-every", type=int, default=0,
+                   help="rebuild the ray-casting scene every this many iterations (default 0: hl's automatic "
+                        "choice by size)")
     r.add_argument("--one", action="store_true", help=argparse.SUPPRESS)
     c = sub.add_parser("cost")
     c.add_argument("--sizes", type=int, nargs="+", default=[5_000, 100_000, 1_000_000])
@@ -271,6 +288,10 @@ def main():
     c.add_argument("--field-budget", default="4096", help="number or 'exact'")
     c.add_argument("--preset", default="paper", choices=["paper", "fast"])
     c.add_argument("--warmup", type=int, default=1, help="unmeasured pairs first (default 1)")
+    c.add_argument("--raster-every", type=int, default=0,
+                   help="rebuild the ray-casting scene every this many iterations (default 0: hl's automatic "
+                        "choice by size); above 1, the iteration is a step without a rebuild plus the "
+                        "rebuild's time over this number")
     c.add_argument("--one", type=int, help=argparse.SUPPRESS)
     args = parser.parse_args()
     budget = None if args.field_budget == "exact" else int(args.field_budget)
@@ -283,15 +304,17 @@ def main():
         rows = []
         for name in args.meshes:
             rows.append(recovery(name, args.iterations, args.resolution, budget, args.seed, args.lr, args.threads,
-                                 args.geometry_weight, args.pixels == "same-face"))
+                                 args.geometry_weight, args.pixels == "same-face", args.raster_every))
             print(json.dumps(rows[-1]), file=sys.stderr, flush=True)
         print_table(rows, f"Recovery of a known style through the renderer (StyleTargetGuidance with geometry "
                           f"weight {args.geometry_weight:g} on {args.pixels} pixels, paper preset but "
                           f"lr {args.lr:g}, {args.resolution} px, field budget {args.field_budget}, "
+                          f"scene rebuilt every {args.raster_every or 'auto'} iteration(s), "
                           f"{args.threads} thread(s); metrics on 8 held-out views)")
         return
     if args.one:
-        row = measure_cost(args.one, args.clip, args.repeats, args.precisions[0], budget, args.preset, args.warmup)
+        row = measure_cost(args.one, args.clip, args.repeats, args.precisions[0], budget, args.preset, args.warmup,
+                           args.raster_every)
         print("RESULT " + json.dumps(row))
         return
     rows = []
@@ -300,7 +323,8 @@ def main():
             out = subprocess.run([sys.executable, __file__, "cost", "--one", str(size), "--clip", args.clip,
                                   "--repeats", str(args.repeats), "--warmup", str(args.warmup),
                                   "--field-budget", args.field_budget,
-                                  "--precisions", precision, "--preset", args.preset], capture_output=True, text=True)
+                                  "--precisions", precision, "--preset", args.preset,
+                                  "--raster-every", str(args.raster_every)], capture_output=True, text=True)
             line = [ln for ln in out.stdout.splitlines() if ln.startswith("RESULT ")]
             if out.returncode or not line:
                 print(out.stdout, out.stderr, file=sys.stderr)
@@ -309,8 +333,8 @@ def main():
             print(json.dumps(rows[-1]), file=sys.stderr, flush=True)
     import torch
 
-    main_keys = ["faces", "precision", "vertices", "field points", "CLIP images", "bare CLIP f+b (s)",
-                 "iteration (s)", "ratio", "setup (s)", "1500 its (h)", "peak RSS (GB)"]
+    main_keys = ["faces", "precision", "vertices", "field points", "CLIP images", "scene rebuilt every", "bare CLIP f+b (s)",
+                 "iteration (s)", "ratio", "setup (s)", "1500 its (h)", "peak RSS (GB)", "speed probe before/after (s)"]
     print_table([{k: row[k] for k in main_keys} for row in rows],
                 f"Stylize iteration vs bare CLIP ({args.clip}, {args.preset} preset, field budget {args.field_budget}, "
                 f"CPU, {torch.get_num_threads()} threads; medians of {args.repeats})")

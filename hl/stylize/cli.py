@@ -31,6 +31,7 @@ FIXED_BY_RUN = ("mesh", "example", "prompt", "output", "overwrite", "within", "w
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     from ..cli_options import add_progress_options
+    from .config import AUTO_RASTER_FACES
 
     p.add_argument("mesh", nargs="?", help="input mesh (obj, off, ply, stl, glb)")
     p.add_argument("--example", metavar="NAME", help="use a sample mesh shipped with pymeshlab (e.g. cow)")
@@ -72,7 +73,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--field-budget", default=None, metavar="N|exact",
                    help="field evaluations per iteration (default 4096 anchors; 'exact' = every vertex)")
     g.add_argument("--raster-every", type=int, default=None, metavar="N",
-                   help="rebuild the ray-casting scene of the displaced mesh every N iterations (default 1)")
+                   help="rebuild the ray-casting scene of the displaced mesh every N iterations (default: "
+                        f"every iteration below {AUTO_RASTER_FACES // 1000}k faces, every 4 from there)")
     g.add_argument("--checkpoint-every", type=int, default=None, metavar="N",
                    help="write a resumable checkpoint every N iterations (default 100)")
     add_progress_options(g)

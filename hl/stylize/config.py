@@ -66,9 +66,23 @@ class StyleRenderConfig:
     same whatever its small tilt, so relief gets no signal."""
     backend: str = "auto"
     """Ray caster: 'embree' (embreex), 'torch' (the z-buffer reference), or 'auto'."""
-    raster_every: int = 1
+    raster_every: int = 0
     """Rebuild the ray-casting scene of the displaced mesh every this many iterations (1 = every
-    iteration). Shading always uses the current displacement; only which face a pixel sees can lag."""
+    iteration; 0 = automatic, :func:`auto_raster_every`: 1 below ``AUTO_RASTER_FACES`` faces, else 4;
+    a run records the number it used). Shading always uses the current displacement; only which face
+    a pixel sees can lag."""
+
+
+#: From this many faces on, the automatic ``raster_every`` rebuilds the scene every 4 iterations: embreex
+#: has no refit, so a rebuild is a new scene (about 2 s at 1M faces on a 2-core CPU, 1.2x the bare CLIP
+#: step with it every iteration, 1.09x every 4), and a recovery through the renderer did as well with a
+#: scene 4 iterations old (docs/stylize.md).
+AUTO_RASTER_FACES = 250_000
+
+
+def auto_raster_every(n_faces: int) -> int:
+    """The automatic scene-rebuild interval for a mesh of ``n_faces`` faces: 1 below AUTO_RASTER_FACES, else 4."""
+    return 1 if n_faces < AUTO_RASTER_FACES else 4
 
 
 #: Views as for a highlight, without a bank: the geometry moves, so every iteration renders afresh.
@@ -189,7 +203,7 @@ class StyleConfig:
             (r.ambient >= 0 and r.diffuse >= 0, "ambient and diffuse must be >= 0"),
             (len(r.light) == 2 and all(abs(a) < math.pi / 2 for a in r.light),
              "light angles must lie in (-pi/2, pi/2)"),
-            (r.raster_every >= 1, "raster interval must be >= 1"),
+            (r.raster_every >= 0, "raster interval must be >= 1 (or 0: automatic)"),
             (1 <= f.width <= 8192 and 0 <= f.depth <= 64 and 0 <= f.branch_depth <= 64,
              "field width/depth out of range"),
             (1 <= f.n_frequencies <= 65536 and f.sigma > 0, "Fourier features: frequencies >= 1, sigma > 0"),

@@ -38,7 +38,7 @@ from ..mesh import Mesh
 from ..normalize import Normalizer
 from ..primary_view import choose_primary_view
 from ..runtime import resolve_device, use_threads
-from .config import StyleConfig
+from .config import StyleConfig, auto_raster_every
 from .field import StyleField, StyleMLP
 from .render import DisplacedRenderer, vertex_normals
 from .within import input_colors, region_weights
@@ -136,6 +136,8 @@ class Stylizer:
         self.progress = progress_mode(progress)
         self.device = resolve_device(self.config.device)
         self.config.threads = use_threads(self.config.threads)
+        if self.config.render.raster_every == 0:  # automatic: resolved here, so the run records the number
+            self.config.render.raster_every = auto_raster_every(self.mesh.n_faces)
         n = self.mesh.n_vertices
         if within is None and self.config.within.mode != "whole":
             raise InputError(f"within mode '{self.config.within.mode}' needs a region (within=...)")

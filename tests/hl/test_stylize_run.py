@@ -47,6 +47,7 @@ def test_run_directory_holds_every_output(run, mesh_file):
     assert [int(r["iteration"]) for r in csv.DictReader(open(run / "log.csv"))] == [1, 2, 3, 4]
     config = style_config_from_dict(json.loads((run / "config.json").read_text())).validate()
     assert config.optim.iterations == 4 and config.clip == "hl-tiny:random" and config.precision != "auto"
+    assert config.render.raster_every == 1  # the automatic interval, resolved for this small mesh
     record = json.loads((run / "run.json").read_text())
     assert record["kind"] == "stylize" and record["status"] == "complete" and record["iterations_done"] == 4
     for png in ["renders/final.png", "renders/progress.png", "loss.png"]:
@@ -84,6 +85,20 @@ def test_same_seed_same_outputs_other_seed_others(run, mesh_file, tmp_path):
     other = [a if a != "7" else "8" for a in ARGS]
     assert main(["stylize", str(mesh_file), "-o", str(tmp_path / "other"), *other]) == 0
     assert not np.array_equal(np.load(tmp_path / "other" / "colors.npy"), np.load(run / "colors.npy"))
+
+
+def test_the_automatic_scene_rebuild_interval_follows_the_mesh_size(mesh_file, monkeypatch):
+    from hl.stylize import config as style_config
+    from hl.stylize.stylizer import Stylizer
+
+    assert style_config.auto_raster_every(style_config.AUTO_RASTER_FACES - 1) == 1
+    assert style_config.auto_raster_every(style_config.AUTO_RASTER_FACES) == 4
+    config = _config(1, raster_every=0)
+    assert Stylizer(mesh_file, config, progress="none").config.render.raster_every == 1
+    monkeypatch.setattr(style_config, "AUTO_RASTER_FACES", hl.load_mesh(mesh_file).n_faces)
+    assert Stylizer(mesh_file, config, progress="none").config.render.raster_every == 4
+    config.render.raster_every = 3  # a number given is kept
+    assert Stylizer(mesh_file, config, progress="none").config.render.raster_every == 3
 
 
 def _config(iterations, raster_every=1, threads=0, precision="fp32"):
