@@ -190,7 +190,7 @@ def measure_cost(n_faces: int, clip_spec: str, repeats: int, precision: str, bud
     t_init = time.perf_counter() - t0
     raster_every = s.config.render.raster_every  # 0 (automatic) resolved by the mesh's size
     mlp, optimizer, generator = s.new_state()
-    clip, guidance = s.guidance.clip, s.guidance
+    guidance = s.guidance
     angles = s.draw_views(generator)
     colored, gray, hits = s.render(mlp, angles, rebuild=True)
     images = guidance.augmented(colored.detach(), gray.detach(), generator).detach()
