@@ -205,8 +205,8 @@ def measure_cost(n_faces: int, clip_spec: str, repeats: int, precision: str, bud
     counter = [0]
 
     def iteration():
-        # raster_every 1: every step rebuilds the scene. Else steps that do not (iteration 1 mod k), and the
-        # rebuild's cost, timed apart, is added divided by k: k paired steps each would take k times as long.
+        # raster_every 1: every step rebuilds the scene. Else the steps timed do not rebuild (iteration 1 mod k)
+        # and the rebuild, timed apart, is added over k (pairing blocks of k steps would take k times as long).
         s.step(mlp, optimizer, generator, counter[0] if raster_every == 1 else 1)
         counter[0] += 1
 
