@@ -120,7 +120,7 @@ def test_the_page_shows_the_mesh_in_the_highlight_colour(page):
 
 def test_moving_the_threshold_in_the_page_changes_the_share_shown(page, viewer):
     p = viewer.items[0].p
-    _, seen_v = _camera_view(viewer, _settled_camera(next(iter(viewer.server.get_clients().values()))))
+    _, seen_v = _camera_view(viewer)
     before = _highlight_pixels(screenshot(page)).sum()
     start = 100 * (p >= 0.5).mean()
     sync_api.expect(page.get_by_text(f"{start:.1f}% of vertices")).to_be_visible()
@@ -175,14 +175,16 @@ def _settled_camera(client, quiet: float = 1.0, timeout: float = 30.0):
     return client.camera
 
 
-def _camera_view(viewer, cam) -> tuple[np.ndarray, np.ndarray]:
-    """Where the camera puts each vertex of the first item, and which ones it sees.
+def _camera_view(viewer) -> tuple[np.ndarray, np.ndarray]:
+    """Where the page's camera, once settled, puts each vertex of the first item, and which ones it sees.
 
     Returns (n, 2) float pixel positions and the indices of the vertices that a ray cast from the eye
-    hits first, well inside the scene area.
+    hits first, well inside the scene area. (The page may still be sizing its canvas at first: this
+    projects with the camera it keeps.)
     """
     from viser.transforms import SO3
 
+    cam = _settled_camera(next(iter(viewer.server.get_clients().values())))
     R, eye = SO3(cam.wxyz).as_matrix(), np.asarray(cam.position)
     w, h = cam.image_width, cam.image_height
     f = (h / 2) / math.tan(cam.fov / 2)
@@ -202,9 +204,7 @@ def _camera_view(viewer, cam) -> tuple[np.ndarray, np.ndarray]:
 
 
 def test_a_click_on_the_mesh_registers_the_vertex_under_the_cursor(page, viewer):
-    cam = _settled_camera(next(iter(viewer.server.get_clients().values())))
-    # the page may still be sizing its canvas: project with the camera it will keep
-    pixels, seen = _camera_view(viewer, cam)
+    pixels, seen = _camera_view(viewer)
     # a vertex that the camera sees, near the middle of what it sees
     centre = pixels[seen].mean(axis=0)
     chosen = int(seen[np.argmin(np.linalg.norm(pixels[seen] - centre, axis=1))])
