@@ -4,7 +4,9 @@
 over two classes). :class:`HighlightField` pairs it with the
 :class:`~hl.normalize.Normalizer` of the mesh it was trained on and the
 prompt, and saves/loads as ``field.safetensors`` + ``field.json`` (never a
-pickle).
+pickle). A refined field may also carry a
+:class:`~hl.field_correction.SurfaceCorrection`: log-odds offsets on the
+surface where clicks asked for a boundary finer than the network draws.
 """
 
 from __future__ import annotations
@@ -20,11 +22,14 @@ from torch import nn
 
 from .atomic import atomic_path, write_text_atomic
 from .errors import InputError
+from .field_correction import PREFIX as CORRECTION_PREFIX, SurfaceCorrection
 from .normalize import Normalizer
 
 WEIGHTS_FILE = "field.safetensors"
 META_FILE = "field.json"
 FORMAT_VERSION = 1
+#: The version written when the field carries a surface correction (older readers refuse it).
+CORRECTED_VERSION = 2
 
 
 class FieldMLP(nn.Module):
@@ -66,11 +71,15 @@ class HighlightField:
     meta : dict
         ``object``, ``region``, ``prompt``, ``clip`` and anything else worth
         keeping (JSON-serialisable).
+    correction : SurfaceCorrection or None
+        Log-odds added on the surface (what a refinement's clicks asked for
+        finer than the network can draw), or None.
     """
 
     mlp: FieldMLP
     normalizer: Normalizer
     meta: dict = dc_field(default_factory=dict)
+    correction: SurfaceCorrection | None = None
 
     @torch.no_grad()
     def query(self, points: np.ndarray, batch_size: int = 65536) -> np.ndarray:
@@ -88,20 +97,33 @@ class HighlightField:
         points = np.asarray(points, dtype=np.float64)
         if points.ndim != 2 or points.shape[1] != 3:
             raise InputError(f"query points must have shape (N, 3), got {points.shape}")
-        unit = torch.from_numpy(self.normalizer.to_unit(points).astype(np.float32))
+        unit64 = self.normalizer.to_unit(points)
+        unit = torch.from_numpy(unit64.astype(np.float32))
         device = next(self.mlp.parameters()).device
         was_training = self.mlp.training
         self.mlp.eval()
-        out = [self.mlp(chunk.to(device)).cpu() for chunk in torch.split(unit, batch_size)]
+        if self.correction is None:
+            out = [self.mlp(chunk.to(device)).cpu() for chunk in torch.split(unit, batch_size)]
+        else:  # on the log-odds (the two class scores' difference), then back to p
+            out = [torch.diff(self.mlp.net(chunk.to(device)), dim=1)[:, 0].cpu() for chunk in torch.split(unit, batch_size)]
         self.mlp.train(was_training)
-        return torch.cat(out).numpy().astype(np.float32) if out else np.zeros(0, np.float32)
+        if not out:
+            return np.zeros(0, np.float32)
+        if self.correction is not None:
+            return torch.sigmoid(torch.cat(out) + torch.from_numpy(self.correction.query(unit64))).numpy()
+        return torch.cat(out).numpy().astype(np.float32)
 
     def save(self, folder: str | os.PathLike) -> Path:
         """Write ``field.safetensors`` and ``field.json`` into ``folder`` (created if needed)."""
-        record = {"format": "hl.field", "version": FORMAT_VERSION,
+        record = {"format": "hl.field", "version": FORMAT_VERSION if self.correction is None else CORRECTED_VERSION,
                   "mlp": {"width": self.mlp.width, "depth": self.mlp.depth},
                   "normalizer": self.normalizer.to_json(), "meta": self.meta}
-        return write_field_files(folder, self.mlp, record, WEIGHTS_FILE, META_FILE)
+        extra = None
+        if self.correction is not None:
+            record["correction"] = {"tolerance": self.correction.tolerance, "vertices": len(self.correction.V),
+                                    "triangles": len(self.correction.F)}
+            extra = self.correction.tensors()
+        return write_field_files(folder, self.mlp, record, WEIGHTS_FILE, META_FILE, extra)
 
     @classmethod
     def load(cls, folder: str | os.PathLike, device: str | torch.device = "cpu") -> "HighlightField":
@@ -116,20 +138,28 @@ class HighlightField:
         if record.get("format") != "hl.field" or not (1 <= width <= 8192 and 0 <= depth <= 64):
             raise InputError(f"{meta_path}: not an hl field description")
         mlp = FieldMLP(width, depth)
-        load_field_weights(mlp, weights_path, "field")
-        return cls(mlp.to(device).eval(), normalizer, meta)
+        state = load_field_weights(mlp, weights_path, "field", others=CORRECTION_PREFIX)
+        correction = None
+        if "correction" in record or any(key.startswith(CORRECTION_PREFIX) for key in state):
+            try:
+                correction = SurfaceCorrection.from_tensors(state, float(record["correction"]["tolerance"]))
+            except (KeyError, TypeError, ValueError) as exc:
+                raise InputError(f"{meta_path}: invalid field correction ({exc})") from None
+        return cls(mlp.to(device).eval(), normalizer, meta, correction)
 
 
 # -- the two files of a saved field (shared with hl.stylize's StyleField) ---------------------------
 
 def write_field_files(folder: str | os.PathLike, mlp: torch.nn.Module, record: dict,
-                      weights_file: str, meta_file: str) -> Path:
-    """Write ``mlp``'s weights (safetensors) and ``record`` (JSON) into ``folder``, each atomically."""
+                      weights_file: str, meta_file: str, extra: dict | None = None) -> Path:
+    """Write ``mlp``'s weights (safetensors, plus the tensors ``extra``) and ``record`` (JSON) into ``folder``,
+    each atomically."""
     from safetensors.torch import save_file
 
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     state = {k: v.detach().cpu().contiguous() for k, v in mlp.state_dict().items()}
+    state.update(extra or {})
     with atomic_path(folder / weights_file) as tmp:
         save_file(state, str(tmp))
     write_text_atomic(folder / meta_file, json.dumps(record, indent=2))
@@ -155,14 +185,17 @@ def read_field_record(folder: str | os.PathLike, weights_file: str, meta_file: s
     return record, meta_path, weights_path
 
 
-def load_field_weights(mlp: torch.nn.Module, weights_path: Path, what: str) -> dict:
-    """Load safetensors weights into ``mlp``; returns the state dict. Refuses a file that does not fit."""
+def load_field_weights(mlp: torch.nn.Module, weights_path: Path, what: str, others: str | None = None) -> dict:
+    """Load safetensors weights into ``mlp``; returns the file's tensors. Refuses a file that does not fit.
+
+    Tensors whose keys start with ``others`` are not the network's: they are returned, not loaded.
+    """
     from safetensors import SafetensorError
     from safetensors.torch import load_file
 
     try:
         state = load_file(str(weights_path))
-        mlp.load_state_dict(state)
+        mlp.load_state_dict({k: v for k, v in state.items() if others is None or not k.startswith(others)})
     except (SafetensorError, RuntimeError, OSError) as exc:
         raise InputError(f"{weights_path}: invalid {what} weights ({str(exc).splitlines()[0]})") from None
     return state

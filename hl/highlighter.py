@@ -231,11 +231,12 @@ class Highlighter:
                                                                           device=self.device), 65536)]
         return torch.cat(values).cpu()
 
-    def _result(self, mlp: FieldMLP, state: TrainingState) -> Highlight:
+    def _result(self, mlp: FieldMLP, state: TrainingState, correction=None) -> Highlight:
+        """The highlight of ``mlp`` (plus a refinement's :class:`~hl.field_correction.SurfaceCorrection`)."""
         meta = {"object": self.config.object, "region": self.config.region, "prompt": self.config.prompt,
                 "guidance": self.guidance.name, "clip": self.config.clip if self.guidance.name == "clip" else None,
                 "iterations": state.iteration}
-        field = HighlightField(copy.deepcopy(mlp).eval(), self.normalizer, meta)
+        field = HighlightField(copy.deepcopy(mlp).eval(), self.normalizer, meta, correction)
         p = np.clip(field.query(self.mesh.V), 0.0, 1.0)
         hm = HighlightedMesh(self.mesh.V, self.mesh.F, p, field)
         snapshots = [(it, v.numpy().astype(np.float32)) for it, v in state.snapshots]
