@@ -10,14 +10,17 @@ The refinement continues the run's field with a click term
 (:mod:`hl.refine.constraint`) on each clicked vertex and on what the surface
 evidence gives it (:mod:`hl.refine.neighbourhood`: the wrong-side region it
 landed in, its depth, creases), first alone, then optionally beside the
-run's guidance, keeps the best field it checked, and writes a new ordinary
-run directory; the source run is only read. Modules:
+run's guidance, keeps the best field it checked, settles on the surface what
+the network could not draw (:mod:`hl.refine.snap`), and writes a new
+ordinary run directory; the source run is only read. Modules:
 
 - :mod:`hl.refine.clicks`: checking ids, snapping points to vertices, merging with earlier clicks;
 - :mod:`hl.refine.surface`: the mesh's edge graph with lengths and crease-grown costs;
 - :mod:`hl.refine.neighbourhood`: which vertices a click constrains, and how strongly;
 - :mod:`hl.refine.session`: what a click does not change, kept for the next refinement;
 - :mod:`hl.refine.constraint`: the click term, as a guidance wrapped around the run's;
+- :mod:`hl.refine.snap`: the offsets that make what the clicks decide hold (a
+  :class:`~hl.field_correction.SurfaceCorrection` of the field);
 - :mod:`hl.refine.refiner`: :func:`refine` itself and :class:`RefineConfig`;
 - :mod:`hl.refine.cli`: ``hl refine``.
 

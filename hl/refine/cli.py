@@ -21,8 +21,9 @@ optimised on the clicks alone (--click-iterations, about 50 ms each on a 2-core 
 no CLIP), then, with --iterations N, N more iterations with the run's guidance too (a CLIP forward
 and backward pass each). Every 10 iterations the whole field is checked, and the refinement ends
 with the best field it saw (the source's included): it never flips more beyond the clicks' reach
-than the clicks would fix. Writes a NEW run directory (default RUN-refined-1, -2, ...); RUN itself
-is never modified.
+than it moves where they reach. What the network cannot draw (a boundary between two neighbouring
+vertices) a correction on the surface, saved with the field, settles: every clicked vertex ends on
+its side. Writes a NEW run directory (default RUN-refined-1, -2, ...); RUN itself is never modified.
 
 examples:
   hl refine runs/cow-hat --include 812,813 --exclude 40 -o runs/cow-hat-2

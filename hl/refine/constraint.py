@@ -10,8 +10,9 @@ Each iteration the field's log-odds z are evaluated directly at vertices
 
 The click term pulls each clicked vertex and what it spreads to (see
 :mod:`hl.refine.neighbourhood`: label t, weight w) to "in" or "out"; b grows
-while a clicked vertex is still on the wrong side (a penalty method, so every
-click is obeyed in the end). The hold term keeps the log-odds where the
+while a clicked vertex is still on the wrong side (a penalty method: the
+network obeys every click it can; what it cannot draw, :mod:`hl.refine.snap`
+settles on the surface). The hold term keeps the log-odds where the
 source field had them (z0), with the weight h = 1 - w (1 wherever no click
 reaches): without it, the quickest way for the optimiser to obey one click
 is to shift the whole field. Half of its samples are drawn among the held
@@ -34,7 +35,7 @@ from ..guidance import Guidance
 from .neighbourhood import ClickTargets
 
 #: Each iteration a clicked vertex is still on the wrong side, its weight grows by this factor
-#: (up to MAX_BOOST): a penalty method, so that every click is obeyed in the end.
+#: (up to MAX_BOOST): a penalty method, so that the network obeys every click it can.
 BOOST_GROWTH = 1.1
 MAX_BOOST = 1e4
 #: Held vertices drawn each iteration for the hold term (a random sample keeps big meshes cheap).
@@ -90,6 +91,9 @@ class ClickConstraint:
         the clicked vertices always).
     seed : int
         Seeds the choice of :data:`HOLD_POOL` held vertices on big meshes.
+    offsets : (n,) float array, optional
+        The source field's surface correction at every vertex (log-odds added to the network's; it
+        stays as it is, so it cancels in the hold term).
 
     Attributes
     ----------
@@ -100,19 +104,21 @@ class ClickConstraint:
 
     def __init__(self, guidance: Guidance, mlp: torch.nn.Module, V_unit: np.ndarray, targets: ClickTargets,
                  strength: float, hold: float, hold_samples: int = HOLD_SAMPLES, click_samples: int = CLICK_SAMPLES,
-                 seed: int = 0):
+                 seed: int = 0, offsets: np.ndarray | None = None):
         device = next(mlp.parameters()).device
         self.guidance, self.mlp, self.device = guidance, mlp, device
         self.strength, self.hold = float(strength), float(hold)
         self.hold_samples, self.click_samples = int(hold_samples), int(click_samples)
         self.name = guidance.name
         V_unit = np.asarray(V_unit, np.float32)
-        clicked = targets.clicked if targets.clicked is not None else targets.weights == 1
+        clicked = targets.clicked
         order = np.argsort(~clicked, kind="stable")  # the clicks first: always in the click term's sample
         self.n_clicked = int(clicked.sum())
         self.points = torch.as_tensor(V_unit[targets.vertices[order]], device=device)
         self.targets = torch.as_tensor(targets.targets[order], device=device)
         self.weights = torch.as_tensor(targets.weights[order], device=device)
+        self.offsets = torch.as_tensor(np.zeros(len(order), np.float32) if offsets is None
+                                       else np.asarray(offsets, np.float32)[targets.vertices[order]], device=device)
         self.boost = torch.ones(self.n_clicked, device=device)
         # the held vertices the hold term draws from: those at risk, and all (at most HOLD_POOL of each)
         rng = np.random.default_rng(seed)
@@ -160,6 +166,7 @@ class ClickConstraint:
         k = self.n_clicked
         z = logit(self.mlp, torch.cat([self.points[constrained]] + [self.held_points[h] for h in held]))
         zc, zh = z[:len(constrained)], torch.split(z[len(constrained):], [len(h) for h in held])
+        zc = zc + self.offsets[constrained]
         targets, weights = self.targets[constrained], self.weights[constrained]
         bce = torch.nn.functional.binary_cross_entropy_with_logits(zc, targets, reduction="none")
         with torch.no_grad():  # a clicked vertex on the wrong side weighs more every iteration until obeyed
@@ -172,15 +179,6 @@ class ClickConstraint:
         for h, zi in zip(held, zh):
             hold = hold + (self.held_weight[h] * (zi - self.held_start[h]) ** 2).mean()
         return clicks, hold
-
-    @torch.no_grad()
-    def disobeyed(self) -> int:
-        """How many clicked vertices the field puts on the wrong side now."""
-        k = self.n_clicked
-        if not k:
-            return 0
-        z = logit(self.mlp, self.points[:k])
-        return int((torch.where(self.targets[:k] > 0.5, z, -z) < 0).sum())
 
     def click_loss(self, generator: torch.Generator) -> tuple[torch.Tensor, float]:
         """The click term and the hold term alone, without the guidance (a click-only iteration).

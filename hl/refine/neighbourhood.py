@@ -72,6 +72,10 @@ class ClickTargets:
         ``1 - weight`` on constrained vertices (0 at the clicks), 1 elsewhere.
     clicked : (k,) bool
         Which of ``vertices`` are the clicks themselves.
+    decided : (k,) bool
+        Which of ``vertices`` the clicks decide (:mod:`hl.refine.snap` settles them): the clicks, and
+        where a click's weight is 1 no deeper than the click itself lies (not the ``MIN_DEPTH`` a
+        click next to the boundary counts as).
     spreads : list of dict
         Per click: ``vertex``, ``label`` ("in"/"out"), ``wrong`` (whether the prediction disagreed),
         ``depth`` and ``reach`` (shares of the diagonal), ``vertices`` (how many it spread to).
@@ -81,7 +85,8 @@ class ClickTargets:
     targets: np.ndarray
     weights: np.ndarray
     hold: np.ndarray
-    clicked: np.ndarray = None
+    clicked: np.ndarray
+    decided: np.ndarray
     spreads: list = field(default_factory=list)
 
 
@@ -122,6 +127,7 @@ def click_targets(surface: SurfaceGraph, include: np.ndarray, exclude: np.ndarra
     labels = np.concatenate([np.ones(len(include), bool), np.zeros(len(exclude), bool)])
     weight = np.zeros(n)
     target = np.zeros(n, bool)
+    decided = np.zeros(n, bool)
     limit = reach * surface.diagonal
     spreads = []
     wrong = mask[clicks] != labels
@@ -160,13 +166,16 @@ def click_targets(surface: SurfaceGraph, include: np.ndarray, exclude: np.ndarra
             nearer[np.isnan(nearer)] = -1.0
             w *= np.clip(nearer / (BISECTOR * separation), 0.0, 1.0)
         w[c] = 1.0
+        sure = w >= 1.0
+        if bounded:
+            sure &= depth_all <= depth_all[c]
         better = w > weight
-        weight[better], target[better] = w[better], label
+        weight[better], target[better], decided[better] = w[better], label, sure[better]
         record.update(depth=depth / surface.diagonal, reach=radius / surface.diagonal, vertices=int((w > 0).sum()))
-    weight[clicks], target[clicks] = 1.0, labels  # a click holds its own vertex whatever spreads there
+    weight[clicks], target[clicks], decided[clicks] = 1.0, labels, True  # a click holds its own vertex
     vertices = np.flatnonzero(weight > 0)
     clicked = np.zeros(n, bool)
     clicked[clicks] = True
     hold = (1.0 - weight).astype(np.float32)
     return ClickTargets(vertices.astype(np.int64), target[vertices].astype(np.float32),
-                        weight[vertices].astype(np.float32), hold, clicked[vertices], spreads)
+                        weight[vertices].astype(np.float32), hold, clicked[vertices], decided[vertices], spreads)

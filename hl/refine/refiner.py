@@ -11,7 +11,12 @@ as depth, creases and distance allow), and optimises in two phases:
    milliseconds each), at ``click_lr``;
 2. ``iterations`` *guided* iterations: the run's guidance (CLIP) on rendered
    views plus the same two terms, at ``lr``, so the guidance has its say
-   near the new boundary.
+   near the new boundary;
+
+and then settles on the surface what the network could not draw
+(:mod:`hl.refine.snap`): every vertex a click decides that the field still
+puts on the other side gets a log-odds offset, stored with the field as a
+:class:`~hl.field_correction.SurfaceCorrection`.
 
 It writes a new ordinary run directory; the source run is only read. What
 a click does not change (rasteriser, anchors, views, CLIP and its text
@@ -32,6 +37,7 @@ import numpy as np
 
 from ..errors import InputError
 from .clicks import check_vertex_ids, merge_clicks, snap_to_vertices
+from .snap import click_offsets
 
 log = logging.getLogger("hl")
 
@@ -45,8 +51,8 @@ MAX_CLICK_FACTOR = 3
 #: weight by the full rate whatever its gradient, and the whole field lurches (measured: 4-6 times the
 #: collateral of the click's own reach at the first check, on PSB Human).
 CLICK_WARMUP = 10
-#: The extra click-only iterations stop once the best field checked is this many iterations old: a
-#: click the field cannot obey yet (next to an opposite one) gains nothing from more of the same.
+#: The extra click-only iterations stop once the best field checked is this many iterations old: more
+#: of the same gains nothing then.
 PATIENCE = 20
 #: The refinement checks the whole field every this many iterations (and at the end of each phase)
 #: and ends with the best field checked (see ``_Guard``).
@@ -276,7 +282,7 @@ def refine(source, include=(), exclude=(), *, include_points=None, exclude_point
         Progress display.
     callback : callable(done: int, total: int), optional
         Called after every iteration (click-only and guided: ``total`` counts both, and grows when
-        a click needs more click-only iterations to be obeyed).
+        more click-only iterations follow, see :func:`_optimise`).
     **options
         Fields of :class:`RefineConfig`: ``click_iterations``, ``reach``, ``strength``, ``hold``,
         ``click_lr``, ``lr``, ``seed``, ``device``, ``keep_clicks``.
@@ -299,6 +305,7 @@ def refine(source, include=(), exclude=(), *, include_points=None, exclude_point
     """
     from .. import run_dir as runs
     from ..highlighter import Interrupted
+    from ..field_correction import SurfaceCorrection
     from .constraint import ClickConstraint
     from .neighbourhood import click_targets
     from .session import session
@@ -350,8 +357,10 @@ def refine(source, include=(), exclude=(), *, include_points=None, exclude_point
         clock.lap("prepare")
         targets = click_targets(surface, clicks_in, clicks_out, src.p >= config.threshold, settings.reach)
         mlp = copy.deepcopy(src.field.mlp).to(highlighter.device).train()
+        earlier_offsets = src.field.correction.query(highlighter.V_unit) if src.field.correction is not None \
+            else np.zeros(n, np.float32)  # what earlier refinements corrected on the surface, kept as it is
         constraint = ClickConstraint(highlighter.guidance, mlp, highlighter.V_unit, targets,
-                                     settings.strength, settings.hold, seed=config.optim.seed)
+                                     settings.strength, settings.hold, seed=config.optim.seed, offsets=earlier_offsets)
         highlighter.guidance = constraint
         clock.lap("spread")
         record = {
@@ -367,20 +376,24 @@ def refine(source, include=(), exclude=(), *, include_points=None, exclude_point
             runs.write_run_start(run_dir, highlighter, extra=record)
         clicks = np.concatenate([clicks_in, clicks_out])
         labels = np.concatenate([np.ones(len(clicks_in), bool), np.zeros(len(clicks_out), bool)])
-        guard = _Guard(mlp, highlighter.V_unit, src.p >= config.threshold, targets, clicks, labels, config.threshold)
+        guard = _Guard(mlp, highlighter.V_unit, src.p >= config.threshold, targets, clicks, labels, config.threshold,
+                       earlier_offsets)
         state = _optimise(highlighter, constraint, mlp, settings, src.p, callback, guard)
         record["clicks"]["guard"] = guard.record()
         click_only = state.planned - settings.iterations
         clock.seconds["click-only"] = sum(h["seconds"] for h in state.history[:click_only])
         clock.seconds["guided"] = sum(h["seconds"] for h in state.history[click_only:])
-        result = highlighter._result(mlp, state)
+        added = click_offsets(guard.logits(mlp), targets, guard.level)
+        record["clicks"]["corrected_vertices"] = int(np.count_nonzero(added))
+        correction = SurfaceCorrection.from_vertex_offsets(highlighter.V_unit, src.mesh.F, earlier_offsets + added)
+        result = highlighter._result(mlp, state, correction)
         result.field.meta.update(record)
         if clip_lineage:  # what a later refinement with guided iterations rebuilds
             result.field.meta.update(guidance="clip", clip=config.clip)
         clock.lap("optimise")
         complete = state.iteration == state.planned
         record["clicks"]["click_iterations"] = click_only
-        if state.planned != total:  # more click-only iterations than planned, to obey every click
+        if state.planned != total:  # more click-only iterations than planned (the guard's score)
             config.optim.iterations = highlighter.config.optim.iterations = state.planned
             if run_dir is not None:
                 runs.write_config(run_dir, highlighter.config)
@@ -393,20 +406,19 @@ def refine(source, include=(), exclude=(), *, include_points=None, exclude_point
             raise Interrupted(result, None)
     log.info("%s", clock.summary(len(clicks_in) + len(clicks_out), len(targets.vertices), click_only,
                                  settings.iterations))
-    _report_disobeyed(result, clicks_in, clicks_out)
     return result
 
 
 def _optimise(highlighter, constraint, mlp, settings: RefineConfig, p_source: np.ndarray, callback, guard=None):
-    """Click-only iterations (more while a click is disobeyed), then guided ones; the final state.
+    """Click-only iterations (more while the field scores worse than the best checked), then guided ones.
 
-    Each phase runs in the shared loop (:func:`hl.loop.optimise`: progress, Ctrl-C); when the
-    click-only iterations leave a clicked vertex on the wrong side (or, with a guard, a field that
-    scores worse than the best one checked), :data:`EXTRA_CLICK_ITERATIONS` more follow, up to
-    :data:`MAX_CLICK_FACTOR` times ``click_iterations``, so that every click is obeyed and the
-    guided iterations start from a field that obeys them. With a :class:`_Guard`,
-    every :data:`CHECK_EVERY` iterations and at the end of each phase the field is checked, and
-    ``mlp`` ends as the best field checked (the source's included).
+    Each phase runs in the shared loop (:func:`hl.loop.optimise`: progress, Ctrl-C). With a
+    :class:`_Guard`, every :data:`CHECK_EVERY` iterations and at the end of each phase the field is
+    checked; when the click-only iterations end on a field that scores worse than the best one
+    checked (obeying a click dragged it beyond the click's reach; the hold term pulls it back),
+    :data:`EXTRA_CLICK_ITERATIONS` more follow, up to :data:`MAX_CLICK_FACTOR` times
+    ``click_iterations`` and until the best is :data:`PATIENCE` iterations old; ``mlp`` ends as the
+    best field checked (the source's included). Returns the final training state.
     """
     import torch
 
@@ -453,10 +465,10 @@ def _optimise(highlighter, constraint, mlp, settings: RefineConfig, p_source: np
     mlp.train()
     going = run(click_until, True) if click_until else True
     limit = MAX_CLICK_FACTOR * settings.click_iterations
-    # more while a click is disobeyed, or while the latest field flips more than the best one checked (obeying
-    # a click can drag the field beyond its reach for a while; the hold term pulls it back)
-    while going and click_until and click_until < limit and (constraint.disobeyed()
-                                                             or (guard is not None and guard.behind())) \
+    # more while the latest field scores worse than the best one checked (obeying a click can drag the field
+    # beyond its reach for a while; the hold term pulls it back). A click the network does not obey needs no
+    # more: the surface correction settles it.
+    while going and click_until and click_until < limit and (guard is not None and guard.behind()) \
             and not (guard is not None and guard.stalled(state.iteration, PATIENCE)):
         click_until = min(click_until + EXTRA_CLICK_ITERATIONS, limit)
         going = run(click_until, False)
@@ -471,30 +483,36 @@ def _optimise(highlighter, constraint, mlp, settings: RefineConfig, p_source: np
 class _Guard:
     """Keeps the refinement from making things worse than it fixes: the best field checked.
 
-    A field is scored by what it does against the source's mask (p >= threshold):
+    A field (the network, with the source's surface correction) is scored by what it does against
+    the source's mask (p >= threshold):
 
-    - *collateral*: vertices beyond every click's reach (hold weight 1) that it flips;
-    - *disobeyed*: for each clicked vertex on the wrong side, the vertices that click reaches (at
-      least 1): what the click would have fixed.
+    - *collateral*: vertices beyond every click's reach (hold weight 1) that it flips, each 1;
+    - *gain*: vertices the clicks reach that it moves to their click's side, each its click weight.
 
-    The lower the sum, the better (ties: the later field). The source field itself is a candidate
-    (no collateral, its own disobeyed clicks), so a refinement ends no worse by this measure than
-    where it started: two opposite clicks the field cannot separate (adjacent vertices) do not
-    flip the rest of the region to obey both.
+    The lower ``collateral - gain``, the better (ties: the later field). The source field itself is
+    a candidate (score 0), so the network never flips more beyond the clicks' reach than it moves
+    where they reach. Obeying a click earns no more than its own vertex: next to an opposite click
+    (a person clicking along a true edge) that would take a swing of the whole field, and the
+    surface correction (:mod:`hl.refine.snap`) obeys it instead.
     """
 
     def __init__(self, mlp, V_unit: np.ndarray, source_mask: np.ndarray, targets, clicks: np.ndarray,
-                 labels: np.ndarray, threshold: float):
+                 labels: np.ndarray, threshold: float, offsets: np.ndarray | None = None):
         import copy
 
         import torch
 
         device = next(mlp.parameters()).device
         self.points = torch.as_tensor(np.asarray(V_unit, np.float32), device=device)
+        self.offsets = torch.as_tensor(np.zeros(len(V_unit), np.float32) if offsets is None
+                                       else np.asarray(offsets, np.float32), device=device)
         self.source = np.asarray(source_mask, bool)
         self.far = np.asarray(targets.hold, np.float32) >= 1.0
         self.clicks, self.labels = clicks, labels
-        self.worth = np.maximum(np.array([s["vertices"] for s in targets.spreads], np.int64), 1)
+        # the vertices the clicks reach, their weights and labels
+        self.reached = targets.vertices
+        self.reached_weight = targets.weights.astype(np.float64)
+        self.reached_label = targets.targets > 0.5
         self.level = math.log(threshold / (1.0 - threshold)) if 0.0 < threshold < 1.0 else 0.0
         self.best_score = self.score(self.source)
         self.best_iteration, self.best_state = 0, copy.deepcopy(mlp.state_dict())  # the source field
@@ -503,23 +521,30 @@ class _Guard:
     def _parts(self, mask: np.ndarray) -> dict:
         collateral = int((mask[self.far] != self.source[self.far]).sum())
         wrong = mask[self.clicks] != self.labels
-        return {"collateral": collateral, "disobeyed": int(wrong.sum()), "score": int(collateral + self.worth[wrong].sum())}
+        moved = (mask[self.reached] == self.reached_label) & (self.source[self.reached] != self.reached_label)
+        gain = float((self.reached_weight * moved).sum())
+        return {"collateral": collateral, "disobeyed": int(wrong.sum()), "gain": round(gain, 3),
+                "score": round(collateral - gain, 3)}
 
-    def score(self, mask: np.ndarray) -> int:
+    def score(self, mask: np.ndarray) -> float:
         return self._parts(mask)["score"]
 
-    def check(self, mlp, iteration: int) -> None:
-        import copy
-
+    def logits(self, mlp) -> np.ndarray:
+        """The log-odds (n,) float32 of ``mlp`` at every vertex, the source's surface correction included."""
         import torch
 
         from .constraint import logit
 
-        if self.checks and self.checks[-1]["iteration"] == iteration:
-            return
         with torch.no_grad():
             z = torch.cat([logit(mlp, chunk) for chunk in torch.split(self.points, 65536)])
-        parts = self._parts((z >= self.level).cpu().numpy())
+        return (z + self.offsets).cpu().numpy()
+
+    def check(self, mlp, iteration: int) -> None:
+        import copy
+
+        if self.checks and self.checks[-1]["iteration"] == iteration:
+            return
+        parts = self._parts(self.logits(mlp) >= self.level)
         self.checks.append({"iteration": iteration, **parts})
         if parts["score"] <= self.best_score:
             self.best_score, self.best_iteration = parts["score"], iteration
@@ -578,14 +603,3 @@ def _no_guidance():
 def _same_frame(a, b) -> bool:
     return a.up == b.up and np.allclose(a.center, b.center, rtol=0, atol=1e-6 / b.scale) and \
         math.isclose(a.scale, b.scale, rel_tol=1e-6)
-
-
-def _report_disobeyed(result, include: np.ndarray, exclude: np.ndarray) -> None:
-    """Warn when a clicked vertex is still on the wrong side of the threshold."""
-    p, threshold = result.probabilities, result.config.threshold
-    wrong = int((p[include] < threshold).sum() + (p[exclude] >= threshold).sum())
-    if wrong:
-        log.warning("%d of %d clicked vertices are still on the wrong side of p = %g after %d iterations "
-                    "(obeying them would have changed more beyond the clicks than they fix, e.g. opposite clicks "
-                    "closer than the field can separate); refine again (more click iterations, a higher strength)", wrong, len(include) + len(exclude),
-                    threshold, result.iterations_done)

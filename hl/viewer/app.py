@@ -306,15 +306,11 @@ class Viewer:
             except InputError as exc:
                 self._refine_failed(f"refined, but {exc}", True)
                 return
-            threshold = float(item.config.get("threshold", 0.5))
-            wrong = int((item.p[include] < threshold).sum() + (item.p[exclude] >= threshold).sum())
             submitted = set(include) | set(exclude)  # clicks made while it ran stay for the next round
             self.clicks[source] = {v: l for v, l in self.clicks[source].items() if v not in submitted}
             self.scenes[source].show_clicks(self.clicks[source])
             self.add_item(item)
-            note = (f"; {wrong} of {len(include) + len(exclude)} clicked vertices are still on the wrong side: refine again "
-                    f"(it continues with them)" if wrong else "")
-            self._set_refine_status(f"wrote {out_dir} (the source run is unchanged){note}")
+            self._set_refine_status(f"wrote {out_dir} (the source run is unchanged)")
 
     def _refine_failed(self, message: str, user_error: bool) -> None:
         with self._lock:

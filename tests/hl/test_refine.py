@@ -96,8 +96,12 @@ def test_the_hold_term_keeps_the_field_where_it_was_away_from_the_clicks(capsule
     loose = hl.refine(target_run, include, exclude, guidance="none", progress=False, hold=0.0)
     assert obeyed(held.probabilities, include, exclude)
     assert (held.mask[far] == source.mask[far]).mean() >= 0.98
-    # without it the optimiser obeys the clicks by moving the whole field
-    assert (loose.mask[far] == source.mask[far]).mean() < 0.9
+
+    def worst(result):  # the most vertices beyond the clicks' reach that any checked field flipped
+        return max(c["collateral"] for c in result.field.meta["clicks"]["guard"]["checks"])
+
+    # without it the optimiser obeys the clicks by moving the whole field (the guard then keeps an earlier one)
+    assert worst(held) <= 0.02 * far.sum() and worst(loose) > 0.1 * far.sum()
 
 
 def test_refining_a_refined_result_keeps_the_earlier_clicks(capsule, target_run):
@@ -242,26 +246,46 @@ def test_the_help_states_refine_configs_defaults():
     assert DEFAULTS == {name: getattr(RefineConfig(), name) for name in DEFAULTS}
 
 
-def test_two_opposite_clicks_the_field_cannot_separate_change_no_more_than_they_fix(capsule, target_run):
-    """Adjacent "in" and "out" clicks on the cap: the refinement keeps the best field it checked.
+def test_two_opposite_clicks_the_field_cannot_separate_both_hold_and_change_no_more_than_they_fix(capsule, target_run):
+    """Adjacent "in" and "out" clicks on the cap: both hold, and nothing swings beyond their reach.
 
-    The field is smooth in space, so two neighbouring vertices on opposite sides are hard to obey;
-    pushing on (the penalty grows) would flip much beyond the clicks. The guard keeps the field
-    whose flips beyond every click's reach plus what its disobeyed clicks would have fixed are
-    fewest, the source's included: so beyond the clicks' reach the refinement flips no more
-    vertices than the "out" click reaches.
+    The network is smooth in space, so it cannot put two neighbouring vertices on opposite sides;
+    pushing on would flip much beyond the clicks. The guard keeps the network whose flips beyond every
+    click's reach exceed least what it moves where the clicks reach (the source's included), and the
+    surface correction puts the two clicked vertices on their sides.
     """
     V, F, target = capsule
     source = hl.load_run(target_run)
     top = int(np.argmax(V[:, 2]))  # the pole, inside the cap
     neighbour = int(next(v for v in np.unique(F[np.any(F == top, axis=1)]) if v != top))
     result = hl.refine(target_run, include=[top], exclude=[neighbour], guidance="none", progress=False, hold=0.0)
+    assert result.mask[top] and not result.mask[neighbour]
+    assert result.field.correction is not None and result.field.meta["clicks"]["corrected_vertices"] >= 1
     record = result.field.meta["clicks"]
     targets = click_targets(surface_graph(V, F), np.array([top]), np.array([neighbour]), source.mask, record["reach"])
     far = targets.hold == 1
     flipped_far = int(((result.mask != source.mask) & far).sum())
-    worth = [s["vertices"] for s in record["spreads"] if s["vertex"] == neighbour][0]
-    assert flipped_far <= worth
     checks = record["guard"]["checks"]
     kept = [c for c in checks if c["iteration"] == record["guard"]["kept_iteration"]][0]
     assert kept["score"] == min(c["score"] for c in checks) and kept["collateral"] == flipped_far
+    assert flipped_far <= kept["gain"]  # never more flipped beyond the clicks than moved where they reach
+
+def test_the_correction_is_saved_with_the_run_kept_by_a_later_refinement_and_queried_off_the_vertices(
+        capsule, target_run, tmp_path):
+    V, F, _ = capsule
+    top = int(np.argmax(V[:, 2]))
+    neighbour = int(next(v for v in np.unique(F[np.any(F == top, axis=1)]) if v != top))
+    hl.refine(target_run, include=[top], exclude=[neighbour], guidance="none", progress=False, run_dir=tmp_path / "r1")
+    loaded = hl.load_run(tmp_path / "r1")
+    correction = loaded.field.correction
+    assert correction is not None
+    np.testing.assert_allclose(loaded.field.query(V), loaded.p, atol=1e-6)  # probabilities.npy is the field's
+    # another meshing's vertex next to the "out" click: the correction carries over (the network alone says "in")
+    normal = np.array([V[neighbour, 0], V[neighbour, 1], 0.0]) + [0.0, 0.0, 1e-9]
+    near = V[neighbour] + 0.3 * correction.tolerance / loaded.field.normalizer.scale * normal / np.linalg.norm(normal)
+    network_alone = hl.HighlightField(loaded.field.mlp, loaded.field.normalizer)
+    assert loaded.field.query(near[None])[0] < 0.5 <= network_alone.query(near[None])[0]
+    # a later refinement elsewhere keeps what the earlier one corrected
+    side = clicks_for(V)[0][:1]
+    again = hl.refine(tmp_path / "r1", include=side, guidance="none", progress=False)
+    assert again.mask[top] and not again.mask[neighbour] and again.mask[side].all()

@@ -180,3 +180,25 @@ def test_creases_take_a_toll_on_their_vertices():
     box = trimesh.creation.box().subdivide().subdivide()  # most edges flat, the cube's edges convex 90 degrees
     convex = surface_graph(np.asarray(box.vertices), np.asarray(box.faces, np.int64))
     assert np.allclose(np.unique(np.round(convex.bend, 9)), [0.0, CONVEX_SHARE * bend])
+
+
+def test_a_click_decides_only_what_lies_no_deeper_than_itself():
+    """Next to the boundary a click counts as MIN_DEPTH deep and reaches that far, but decides only its own depth."""
+    u, v = np.meshgrid(np.linspace(-1, 1, 61), np.linspace(-1, 1, 61))  # a flat sheet, 1/30 between vertices
+    V = np.stack([u.ravel(), v.ravel(), np.zeros(u.size)], axis=1)
+    ids = np.arange(61 * 61).reshape(61, 61)
+    a, b, c, d = ids[:-1, :-1].ravel(), ids[:-1, 1:].ravel(), ids[1:, :-1].ravel(), ids[1:, 1:].ravel()
+    F = np.concatenate([np.stack([a, b, d], 1), np.stack([a, d, c], 1)]).astype(np.int64)
+    mask = V[:, 0] > 0.0
+    depth = dijkstra(edge_graph(V, F), directed=False, indices=np.flatnonzero(~mask), min_only=True)
+    edge = int(np.argmin(np.where(mask, np.abs(V[:, 0] - 1 / 30) + np.abs(V[:, 1]), np.inf)))  # one ring inside
+    weight, _, targets = spread_of(V, F, mask, exclude=[edge])
+    assert targets.spreads[0]["depth"] == pytest.approx(MIN_DEPTH)
+    decided = np.zeros(len(V), bool)
+    decided[targets.vertices[targets.decided]] = True
+    assert decided[edge] and decided.sum() > 1 and np.all(depth[decided] <= depth[edge] + 1e-9)
+    assert ((weight == 1) & (depth > depth[edge] + 1e-9)).any()  # full weight deeper than the click: the network's
+    # a click deep inside decides everything its full weight reaches
+    weight, _, targets = spread_of(V, F, mask, exclude=[int(np.argmin(np.abs(V[:, 0] - 0.5) + np.abs(V[:, 1])))])
+    assert targets.spreads[0]["depth"] > MIN_DEPTH
+    np.testing.assert_array_equal(targets.decided, targets.weights == 1)
