@@ -280,11 +280,18 @@ def test_the_correction_is_saved_with_the_run_kept_by_a_later_refinement_and_que
     correction = loaded.field.correction
     assert correction is not None
     np.testing.assert_allclose(loaded.field.query(V), loaded.p, atol=1e-6)  # probabilities.npy is the field's
-    # another meshing's vertex next to the "out" click: the correction carries over (the network alone says "in")
-    normal = np.array([V[neighbour, 0], V[neighbour, 1], 0.0]) + [0.0, 0.0, 1e-9]
-    near = V[neighbour] + 0.3 * correction.tolerance / loaded.field.normalizer.scale * normal / np.linalg.norm(normal)
-    network_alone = hl.HighlightField(loaded.field.mlp, loaded.field.normalizer)
-    assert loaded.field.query(near[None])[0] < 0.5 <= network_alone.query(near[None])[0]
+    # the most corrected vertex: the network alone puts it on the other side ...
+    normalizer = loaded.field.normalizer
+    offsets = correction.query(normalizer.to_unit(V))
+    v = int(np.argmax(np.abs(offsets)))
+    inside = offsets[v] > 0
+    network_alone = hl.HighlightField(loaded.field.mlp, normalizer)
+    assert (network_alone.query(V[v][None])[0] >= 0.5) != inside and loaded.mask[v] == inside
+    # ... and another meshing's vertex next to it (a third of the tolerance off the surface) gets the same offset
+    normal = trimesh.Trimesh(V, F, process=False).vertex_normals[v]
+    near = V[v] + 0.3 * correction.tolerance / normalizer.scale * normal
+    assert correction.query(normalizer.to_unit(near[None]))[0] == pytest.approx(offsets[v], rel=1e-4)
+    assert (loaded.field.query(near[None])[0] >= 0.5) == inside
     # a later refinement elsewhere keeps what the earlier one corrected
     side = clicks_for(V)[0][:1]
     again = hl.refine(tmp_path / "r1", include=side, guidance="none", progress=False)
