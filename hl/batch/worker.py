@@ -144,6 +144,9 @@ def _error_line(exc: BaseException) -> str:
 
 #: The temporary folder of the job running in this process (removed if the driver dies).
 _current_folder: list = []
+#: Held while a job folder is made and registered, and for good once the driver is gone: the watcher
+#: must not miss a folder made just as it looks, and no new one may follow.
+_folder_lock = threading.Lock()
 
 
 def execute(payload: dict, mesh: bytes, relay: StopRelay | None = None) -> dict:
@@ -178,8 +181,9 @@ def execute(payload: dict, mesh: bytes, relay: StopRelay | None = None) -> dict:
     if relay is not None and relay.requested:
         return outcome
     start = time.perf_counter()
-    folder = Path(tempfile.mkdtemp(prefix="hl-batch-"))
-    _current_folder[:] = [folder]
+    with _folder_lock:
+        folder = Path(tempfile.mkdtemp(prefix="hl-batch-"))
+        _current_folder[:] = [folder]
     mesh_path = folder / "input" / payload["mesh_name"]
     out = folder / "out"
     try:
@@ -222,8 +226,14 @@ def _exit_with_parent(parent: int) -> None:
         while True:
             time.sleep(0.5)
             if os.getppid() != parent:
+                _folder_lock.acquire()  # never released: no job folder after this one
                 for folder in list(_current_folder):
-                    shutil.rmtree(folder, ignore_errors=True)
+                    # the job may still be writing into it (and make a subfolder again): until it stays gone
+                    for _ in range(100):
+                        shutil.rmtree(folder, ignore_errors=True)
+                        time.sleep(0.02)
+                        if not folder.exists():
+                            break
                 os._exit(1)
 
     threading.Thread(target=watch, name="hl-batch-parent-watch", daemon=True).start()
