@@ -58,6 +58,15 @@ class FieldMLP(nn.Module):
         """x (N, 3) float32 normalised positions -> p (N,) float32, P(region)."""
         return torch.softmax(self.net(x), dim=-1)[:, 1]
 
+    def log_odds(self, x: torch.Tensor) -> torch.Tensor:
+        """x (N, 3) float32 normalised positions -> ``log(p / (1 - p))`` (N,) float32.
+
+        Read from the two class scores rather than from p, so that it stays exact where p is
+        saturated (p = 1 - 1e-9 is still a finite log-odds).
+        """
+        scores = self.net(x)
+        return scores[:, 1] - scores[:, 0]
+
 
 @dataclass
 class HighlightField:
@@ -105,7 +114,7 @@ class HighlightField:
         if self.correction is None:
             out = [self.mlp(chunk.to(device)).cpu() for chunk in torch.split(unit, batch_size)]
         else:  # on the log-odds (the two class scores' difference), then back to p
-            out = [torch.diff(self.mlp.net(chunk.to(device)), dim=1)[:, 0].cpu() for chunk in torch.split(unit, batch_size)]
+            out = [self.mlp.log_odds(chunk.to(device)).cpu() for chunk in torch.split(unit, batch_size)]
         self.mlp.train(was_training)
         if not out:
             return np.zeros(0, np.float32)

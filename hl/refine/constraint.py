@@ -215,10 +215,5 @@ def at_risk(held: np.ndarray, constrained: np.ndarray, distance: float = RISK_DI
 
 
 def logit(mlp, points: torch.Tensor) -> torch.Tensor:
-    """The field's log-odds ``log(p / (1 - p))`` at normalised ``points`` (N, 3): (N,) float32.
-
-    Read from the network's two class scores rather than from p, so that it
-    stays exact where p is saturated (p = 1 - 1e-9 is still a finite logit).
-    """
-    scores = mlp.net(points)
-    return scores[:, 1] - scores[:, 0]
+    """The field's log-odds at normalised ``points`` (N, 3): (N,) float32 (:meth:`hl.field.FieldMLP.log_odds`)."""
+    return mlp.log_odds(points)
