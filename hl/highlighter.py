@@ -166,17 +166,18 @@ class Highlighter:
                                  self.config.optim.seed, self.device, progress=self.progress == "bar")
         return self.bank
 
-    def new_state(self, start: FieldMLP | None = None):
+    def new_state(self, start: FieldMLP | None = None, optimizer: bool = True):
         """Freshly initialised (mlp, optimizer, generator), seeded by ``config.optim.seed``.
 
         ``start``: optimise this network (in place) instead of a new one, with a fresh Adam
-        (how :func:`hl.refine` continues from an existing field).
+        (how :func:`hl.refine` continues from an existing field). ``optimizer=False``: none (None),
+        for a caller that steps the network itself.
         """
         seed = self.config.optim.seed
         torch.manual_seed(seed)
         mlp = FieldMLP(self.config.field.width, self.config.field.depth) if start is None else start
         mlp = mlp.to(self.device)
-        optimizer = torch.optim.Adam(mlp.parameters(), lr=self.config.optim.lr, foreach=True)
+        optimizer = torch.optim.Adam(mlp.parameters(), lr=self.config.optim.lr, foreach=True) if optimizer else None
         generator = torch.Generator().manual_seed(seed)
         return mlp, optimizer, generator
 

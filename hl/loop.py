@@ -20,7 +20,7 @@ import signal
 import sys
 import threading
 import time
-from contextlib import contextmanager
+from contextlib import contextmanager, nullcontext
 from pathlib import Path
 from typing import Callable
 
@@ -116,7 +116,8 @@ class Progress:
 def optimise(step: Callable[[], tuple[float, float]], state: TrainingState, iterations: int, device: torch.device, *,
              save: Callable[[], object] | None = None, checkpoint_every: int = 0,
              snapshot: Callable[[], torch.Tensor] | None = None, snapshot_every: int = 0, progress="bar",
-             desc: str = "highlight", callback: Callable[[int, int], None] | None = None) -> TrainingState:
+             desc: str = "highlight", callback: Callable[[int, int], None] | None = None,
+             exact_kernels: bool = True) -> TrainingState:
     """Run ``step`` until ``state.iteration == iterations`` or a stop signal; return ``state``.
 
     Parameters
@@ -141,12 +142,16 @@ def optimise(step: Callable[[], tuple[float, float]], state: TrainingState, iter
         Label of the progress display.
     callback : callable(done, total), optional
         Called after every iteration.
+    exact_kernels : bool
+        Run with deterministic kernels on CPU (:func:`deterministic`). Steps that render nothing (the
+        click-only iterations of :func:`hl.refine`) need none of them, and torch's switch for them
+        imports its compiler, about 2 s of a command's start-up.
 
     The caller tells a finished run from a stopped one by ``state.iteration < iterations``.
     """
     snapshot_every = snapshot_every or max(1, iterations // 6)
     bar = Progress(iterations, state.iteration, desc, progress)
-    with stop_on_signal() as stop, deterministic(device):
+    with stop_on_signal() as stop, (deterministic(device) if exact_kernels else nullcontext()):
         while state.iteration < iterations:
             if snapshot is not None and state.iteration % snapshot_every == 0 and \
                     not any(it == state.iteration for it, _ in state.snapshots):

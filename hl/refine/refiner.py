@@ -424,25 +424,28 @@ def _optimise(highlighter, constraint, mlp, settings: RefineConfig, p_source: np
 
     from ..checkpoint import TrainingState
     from ..loop import optimise
+    from .click_adam import ClickAdam
 
-    mlp, optimizer, generator = highlighter.new_state(mlp)
+    mlp, _, generator = highlighter.new_state(mlp, optimizer=False)
     exact = highlighter.config.optim.field_budget is None
     state = TrainingState(0, [], [])
     renders = constraint.guidance.name != "none"  # without guidance a guided iteration renders for nothing
     click_until = settings.click_iterations
+    adam = ClickAdam(mlp.parameters())
+    guided_adam = []  # the torch Adam of the guided iterations, made at the first (it carries adam's moments)
 
     def step():
         click_only = state.iteration < click_until
-        ramp = min(1.0, (state.iteration + 1) / CLICK_WARMUP)
-        for group in optimizer.param_groups:
-            group["lr"] = settings.click_lr * ramp if click_only else settings.lr
         if click_only or not renders:  # no rendering, no guidance
+            adam.lr = settings.click_lr * min(1.0, (state.iteration + 1) / CLICK_WARMUP) if click_only else settings.lr
             loss, similarity = constraint.click_loss(generator)
-            optimizer.zero_grad(set_to_none=True)
+            adam.zero_grad()
             loss.backward()
-            optimizer.step()
+            adam.step()
             return float(loss.detach()), similarity
-        return highlighter.step(mlp, optimizer, generator, exact=exact)
+        if not guided_adam:
+            guided_adam.append(adam.to_torch(settings.lr))
+        return highlighter.step(mlp, guided_adam[0], generator, exact=exact)
 
     def after(done: int, overall: int) -> None:
         if guard is not None and done % CHECK_EVERY == 0:
@@ -450,14 +453,14 @@ def _optimise(highlighter, constraint, mlp, settings: RefineConfig, p_source: np
         if callback is not None:
             callback(done, overall)
 
-    def run(until: int, first: bool) -> bool:
+    def run(until: int, first: bool, rendering: bool = False) -> bool:
         """Iterate up to ``until``; False when stopped (Ctrl-C)."""
         overall = click_until + settings.iterations
         optimise(step, state, until, highlighter.device, progress=highlighter.progress, desc="refine",
                  # the progress figure shows the source (its probabilities: the field needs no evaluation) and
                  # the result
                  snapshot=(lambda: torch.as_tensor(p_source)) if first else None, snapshot_every=max(until, 1),
-                 callback=lambda done, _: after(done, overall))
+                 callback=lambda done, _: after(done, overall), exact_kernels=rendering)
         if guard is not None:
             guard.check(mlp, state.iteration)
         return state.iteration == until
@@ -473,7 +476,7 @@ def _optimise(highlighter, constraint, mlp, settings: RefineConfig, p_source: np
         click_until = min(click_until + EXTRA_CLICK_ITERATIONS, limit)
         going = run(click_until, False)
     if going and settings.iterations:
-        run(click_until + settings.iterations, not settings.click_iterations)
+        run(click_until + settings.iterations, not settings.click_iterations, rendering=renders)
     state.planned = click_until + settings.iterations
     if guard is not None:
         guard.restore(mlp)

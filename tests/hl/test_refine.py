@@ -182,6 +182,22 @@ def test_hl_refine_stays_callable_after_its_submodules_are_imported(target_run):
         hl.refine(target_run, include=[])
 
 
+def test_a_refinement_of_clicks_alone_does_not_load_torchs_compiler(capsule, target_run, tmp_path):
+    """torch.optim and torch.use_deterministic_algorithms import torch._dynamo (about 2 s of start-up);
+    click-only iterations need neither. Guided iterations with rendering still get both."""
+    import subprocess
+    import sys
+
+    V, _, _ = capsule
+    include, exclude = clicks_for(V)
+    script = ("import sys, hl\n"
+              "hl.refine(sys.argv[1], include=[int(sys.argv[2])], exclude=[int(sys.argv[3])], progress=False)\n"
+              "print('torch._dynamo' in sys.modules, 'torch._inductor' in sys.modules)\n")
+    done = subprocess.run([sys.executable, "-c", script, str(target_run), str(include[0]), str(exclude[0])],
+                          capture_output=True, text=True, check=True)
+    assert done.stdout.split() == ["False", "False"]
+
+
 @pytest.fixture(scope="module")
 def grown_run(capsule, tmp_path_factory):
     """A run fitted (TargetGuidance) to a WRONG region: the top of the cap (z > 0.78) grown down to z > 0.63.
