@@ -100,6 +100,8 @@ class ClickConstraint:
     name : str
         The wrapped guidance's name, so a refined run records the guidance
         it continued with (``clip`` runs refine again with CLIP).
+    risky : (r,) int64
+        Every held vertex at risk (the hold term draws from at most ``HOLD_POOL`` of them).
     """
 
     def __init__(self, guidance: Guidance, mlp: torch.nn.Module, V_unit: np.ndarray, targets: ClickTargets,
@@ -123,7 +125,7 @@ class ClickConstraint:
         # the held vertices the hold term draws from: those at risk, and all (at most HOLD_POOL of each)
         rng = np.random.default_rng(seed)
         free = np.flatnonzero(targets.hold > 0)
-        risky = free[at_risk(V_unit[free], V_unit[targets.vertices])]
+        risky = self.risky = free[at_risk(V_unit[free], V_unit[targets.vertices])]
         pools = [_at_most(risky, HOLD_POOL, rng), _at_most(free, HOLD_POOL, rng)]
         self.pool_sizes = [len(pool) for pool in pools]
         held = np.concatenate(pools)

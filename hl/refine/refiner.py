@@ -54,9 +54,11 @@ CLICK_WARMUP = 10
 #: The extra click-only iterations stop once the best field checked is this many iterations old: more
 #: of the same gains nothing then.
 PATIENCE = 20
-#: The refinement checks the whole field every this many iterations (and at the end of each phase)
-#: and ends with the best field checked (see ``_Guard``).
+#: The refinement checks the field (where it can flip) every this many iterations (and at the end of
+#: each phase) and ends with the best field checked (see ``_Guard``).
 CHECK_EVERY = 10
+#: The guard's checks also watch every vertex whose source log-odds lie this close to the threshold.
+WATCH_MARGIN = 2.0
 
 
 @dataclass
@@ -376,14 +378,15 @@ def refine(source, include=(), exclude=(), *, include_points=None, exclude_point
             runs.write_run_start(run_dir, highlighter, extra=record)
         clicks = np.concatenate([clicks_in, clicks_out])
         labels = np.concatenate([np.ones(len(clicks_in), bool), np.zeros(len(clicks_out), bool)])
-        guard = _Guard(mlp, highlighter.V_unit, src.p >= config.threshold, targets, clicks, labels, config.threshold,
-                       earlier_offsets)
+        guard = _Guard(mlp, highlighter.V_unit, src.p, targets, clicks, labels, config.threshold, earlier_offsets,
+                       constraint.risky)
         state = _optimise(highlighter, constraint, mlp, settings, src.p, callback, guard)
+        z = guard.verify(mlp)  # the field kept, everywhere (it may fall back to the source)
         record["clicks"]["guard"] = guard.record()
         click_only = state.planned - settings.iterations
         clock.seconds["click-only"] = sum(h["seconds"] for h in state.history[:click_only])
         clock.seconds["guided"] = sum(h["seconds"] for h in state.history[click_only:])
-        added = click_offsets(guard.logits(mlp), targets, guard.level)
+        added = click_offsets(z, targets, guard.level)
         record["clicks"]["corrected_vertices"] = int(np.count_nonzero(added))
         correction = SurfaceCorrection.from_vertex_offsets(highlighter.V_unit, src.mesh.F, earlier_offsets + added)
         result = highlighter._result(mlp, state, correction)
@@ -497,34 +500,66 @@ class _Guard:
     where they reach. Obeying a click earns no more than its own vertex: next to an opposite click
     (a person clicking along a true edge) that would take a swing of the whole field, and the
     surface correction (:mod:`hl.refine.snap`) obeys it instead.
+
+    The checks during the optimisation evaluate the field only where it can flip: the vertices
+    the clicks reach, the held ones close in space to them (``risky``: within
+    :data:`~hl.refine.constraint.RISK_DISTANCE`, where a click drags the smooth field along) and those within ``WATCH_MARGIN`` of the threshold anywhere. That is
+    what keeps a check cheap on a big mesh. The field kept is then evaluated everywhere once
+    (:meth:`verify`, which the correction needs anyway); should flips outside the watched vertices
+    make it score worse than the source, the source network is kept instead.
     """
 
-    def __init__(self, mlp, V_unit: np.ndarray, source_mask: np.ndarray, targets, clicks: np.ndarray,
-                 labels: np.ndarray, threshold: float, offsets: np.ndarray | None = None):
+    def __init__(self, mlp, V_unit: np.ndarray, source_p: np.ndarray, targets, clicks: np.ndarray,
+                 labels: np.ndarray, threshold: float, offsets: np.ndarray | None = None,
+                 risky: np.ndarray | None = None):
         import copy
 
         import torch
 
+        from .constraint import at_risk
+
         device = next(mlp.parameters()).device
-        self.points = torch.as_tensor(np.asarray(V_unit, np.float32), device=device)
+        V_unit = np.asarray(V_unit, np.float32)
+        self.points = torch.as_tensor(V_unit, device=device)
         self.offsets = torch.as_tensor(np.zeros(len(V_unit), np.float32) if offsets is None
                                        else np.asarray(offsets, np.float32), device=device)
-        self.source = np.asarray(source_mask, bool)
+        self.level = math.log(threshold / (1.0 - threshold)) if 0.0 < threshold < 1.0 else 0.0
+        source_p = np.asarray(source_p, np.float64)
+        self.source = source_p >= threshold
         self.far = np.asarray(targets.hold, np.float32) >= 1.0
-        self.clicks, self.labels = clicks, labels
-        # the vertices the clicks reach, their weights and labels
-        self.reached = targets.vertices
+        # the vertices a check evaluates (sorted): what the clicks reach, held ones near it, and any near the threshold
+        if risky is None:  # the held vertices close in space to the constrained ones (ClickConstraint.risky)
+            held = np.flatnonzero(np.asarray(targets.hold) > 0)
+            risky = held[at_risk(V_unit[held], V_unit[targets.vertices])]
+        near_clicks = risky[self.far[risky]]
+        with np.errstate(divide="ignore"):
+            z0 = np.log(source_p) - np.log1p(-source_p)
+        near_level = np.flatnonzero(np.abs(z0 - self.level) < WATCH_MARGIN)
+        self.watched = np.union1d(np.union1d(targets.vertices, near_clicks), near_level).astype(np.int64)
+        self.watched_points = self.points[torch.as_tensor(self.watched, device=device)]
+        self.watched_offsets = self.offsets[torch.as_tensor(self.watched, device=device)]
+        unwatched = np.ones(len(V_unit), bool)
+        unwatched[self.watched] = False
+        self.unwatched_far = unwatched & self.far
+        # their parts, as positions in ``watched``
+        self.w_far = self.far[self.watched]
+        self.w_source = self.source[self.watched]
+        self.w_clicks = np.searchsorted(self.watched, clicks)
+        self.w_reached = np.searchsorted(self.watched, targets.vertices)
+        self.labels = labels
         self.reached_weight = targets.weights.astype(np.float64)
         self.reached_label = targets.targets > 0.5
-        self.level = math.log(threshold / (1.0 - threshold)) if 0.0 < threshold < 1.0 else 0.0
-        self.best_score = self.score(self.source)
-        self.best_iteration, self.best_state = 0, copy.deepcopy(mlp.state_dict())  # the source field
-        self.checks: list[dict] = [{"iteration": 0, **self._parts(self.source)}]
+        self.best_score = self.score(self.w_source)
+        self.source_state = copy.deepcopy(mlp.state_dict())
+        self.best_iteration, self.best_state = 0, self.source_state  # the source field
+        self.checks: list[dict] = [{"iteration": 0, **self._parts(self.w_source)}]
 
-    def _parts(self, mask: np.ndarray) -> dict:
-        collateral = int((mask[self.far] != self.source[self.far]).sum())
-        wrong = mask[self.clicks] != self.labels
-        moved = (mask[self.reached] == self.reached_label) & (self.source[self.reached] != self.reached_label)
+    def _parts(self, mask: np.ndarray, unseen: int = 0) -> dict:
+        """Score of a mask at the watched vertices (``unseen``: flips beyond the reach elsewhere)."""
+        collateral = int((mask[self.w_far] != self.w_source[self.w_far]).sum()) + unseen
+        wrong = mask[self.w_clicks] != self.labels
+        reached, before = mask[self.w_reached], self.w_source[self.w_reached]
+        moved = (reached == self.reached_label) & (before != self.reached_label)
         gain = float((self.reached_weight * moved).sum())
         return {"collateral": collateral, "disobeyed": int(wrong.sum()), "gain": round(gain, 3),
                 "score": round(collateral - gain, 3)}
@@ -532,22 +567,25 @@ class _Guard:
     def score(self, mask: np.ndarray) -> float:
         return self._parts(mask)["score"]
 
-    def logits(self, mlp) -> np.ndarray:
-        """The log-odds (n,) float32 of ``mlp`` at every vertex, the source's surface correction included."""
+    def _logits(self, mlp, points, offsets) -> np.ndarray:
         import torch
 
         from .constraint import logit
 
         with torch.no_grad():
-            z = torch.cat([logit(mlp, chunk) for chunk in torch.split(self.points, 65536)])
-        return (z + self.offsets).cpu().numpy()
+            z = torch.cat([logit(mlp, chunk) for chunk in torch.split(points, 65536)])
+        return (z + offsets).cpu().numpy()
+
+    def logits(self, mlp) -> np.ndarray:
+        """The log-odds (n,) float32 of ``mlp`` at every vertex, the source's surface correction included."""
+        return self._logits(mlp, self.points, self.offsets)
 
     def check(self, mlp, iteration: int) -> None:
         import copy
 
         if self.checks and self.checks[-1]["iteration"] == iteration:
             return
-        parts = self._parts(self.logits(mlp) >= self.level)
+        parts = self._parts(self._logits(mlp, self.watched_points, self.watched_offsets) >= self.level)
         self.checks.append({"iteration": iteration, **parts})
         if parts["score"] <= self.best_score:
             self.best_score, self.best_iteration = parts["score"], iteration
@@ -566,9 +604,29 @@ class _Guard:
         if self.checks[-1]["iteration"] != self.best_iteration:
             mlp.load_state_dict(self.best_state)
 
+    def verify(self, mlp) -> np.ndarray:
+        """The log-odds (n,) of the field kept (``mlp``, after :meth:`restore`) at every vertex.
+
+        Scored once more with every vertex (the check named ``"whole field"``); should flips beyond
+        the watched vertices make it worse than the source, ``mlp`` is set back to the source.
+        """
+        z = self.logits(mlp)
+        if self.best_iteration == 0:
+            return z
+        mask = z >= self.level
+        unseen = int((mask[self.unwatched_far] != self.source[self.unwatched_far]).sum())
+        parts = self._parts(mask[self.watched], unseen)
+        self.checks.append({"iteration": self.best_iteration, "whole field": True, **parts})
+        if parts["score"] > 0:
+            mlp.load_state_dict(self.source_state)
+            self.best_iteration, self.best_score = 0, 0.0
+            z = self.logits(mlp)
+        return z
+
     def record(self) -> dict:
-        """What ``run.json`` records: the iteration whose field was kept, and every check."""
-        return {"kept_iteration": self.best_iteration, "checks": self.checks}
+        """What ``run.json`` records: the iteration kept, every check, and how many vertices the checks watched."""
+        return {"kept_iteration": self.best_iteration, "watched_vertices": int(len(self.watched)),
+                "checks": self.checks}
 
 
 class _Clock:

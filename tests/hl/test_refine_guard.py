@@ -1,0 +1,64 @@
+"""The refinement's guard: its checks watch only where the field can flip, and the field kept is checked everywhere."""
+
+import numpy as np
+import pytest
+import torch
+
+from hl.field import FieldMLP
+from hl.refine.neighbourhood import ClickTargets
+from hl.refine.refiner import _Guard
+
+
+def constant_field(z: float) -> FieldMLP:
+    """A network whose log-odds are ``z`` everywhere."""
+    mlp = FieldMLP(width=16, depth=1)
+    with torch.no_grad():
+        last = mlp.net[-1]
+        last.weight.zero_()
+        last.bias.copy_(torch.tensor([0.0, z]))
+    return mlp
+
+
+def one_click(n: int) -> ClickTargets:
+    """An "in" click on vertex 0 that reaches nothing else."""
+    hold = np.ones(n, np.float32)
+    hold[0] = 0.0
+    return ClickTargets(np.array([0]), np.array([1.0], np.float32), np.array([1.0], np.float32), hold,
+                        np.array([True]), np.array([True]))
+
+
+def points(far: int) -> np.ndarray:
+    """Vertex 0 at the origin and ``far`` vertices well beyond the guard's risk distance from it."""
+    rng = np.random.default_rng(0)
+    direction = rng.normal(size=(far, 3))
+    return np.concatenate([[[0.0, 0.0, 0.0]], 0.8 * direction / np.linalg.norm(direction, axis=1, keepdims=True)])
+
+
+@pytest.mark.parametrize("far, kept", [(0, 10), (30, 0)])
+def test_flips_beyond_the_watched_vertices_are_counted_once_the_field_kept_is_evaluated_everywhere(far, kept):
+    V = points(far)
+    source_p = np.full(len(V), 0.01)  # all out, and far from the threshold: nothing there is watched
+    mlp = constant_field(-4.6)
+    guard = _Guard(mlp, V, source_p, one_click(len(V)), np.array([0]), np.array([True]), 0.5)
+    assert guard.record()["watched_vertices"] == 1  # the clicked vertex only
+    with torch.no_grad():  # the network now puts everything in: the click obeyed, and every far vertex flipped
+        mlp.net[-1].bias.copy_(torch.tensor([0.0, 5.0]))
+    guard.check(mlp, 10)
+    assert guard.best_iteration == 10  # what the check sees: the click obeyed, nothing else flipped
+    guard.restore(mlp)
+    z = guard.verify(mlp)
+    record = guard.record()
+    assert record["kept_iteration"] == kept
+    assert record["checks"][-1]["whole field"] and record["checks"][-1]["collateral"] == far
+    if kept:  # nothing flipped beyond the click: the obeying network stays
+        assert np.all(z > 0)
+    else:  # 30 flips beyond the reach against the click's 1: back to the source network
+        assert np.allclose(z, -4.6, atol=1e-5)
+
+
+def test_vertices_near_the_threshold_and_near_the_clicks_are_watched():
+    V = np.concatenate([points(20), [[0.05, 0.0, 0.0]]])  # vertex 21: close in space to the click
+    source_p = np.full(len(V), 0.01)
+    source_p[5] = 0.3  # log-odds -0.85: within the watch margin of the threshold
+    guard = _Guard(constant_field(-4.6), V, source_p, one_click(len(V)), np.array([0]), np.array([True]), 0.5)
+    assert guard.watched.tolist() == [0, 5, 21]
