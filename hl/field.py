@@ -107,20 +107,31 @@ class HighlightField:
         if points.ndim != 2 or points.shape[1] != 3:
             raise InputError(f"query points must have shape (N, 3), got {points.shape}")
         unit64 = self.normalizer.to_unit(points)
-        unit = torch.from_numpy(unit64.astype(np.float32))
-        device = next(self.mlp.parameters()).device
-        was_training = self.mlp.training
-        self.mlp.eval()
-        if self.correction is None:
-            out = [self.mlp(chunk.to(device)).cpu() for chunk in torch.split(unit, batch_size)]
-        else:  # on the log-odds (the two class scores' difference), then back to p
-            out = [self.mlp.log_odds(chunk.to(device)).cpu() for chunk in torch.split(unit, batch_size)]
-        self.mlp.train(was_training)
-        if not out:
+        scores = class_scores(self.mlp, torch.from_numpy(unit64.astype(np.float32)), batch_size)
+        return self.from_scores(scores, unit64)
+
+    @torch.no_grad()
+    def from_scores(self, scores: torch.Tensor, unit_points: np.ndarray) -> np.ndarray:
+        """What :meth:`query` returns at points where the network's class scores are already known.
+
+        Parameters
+        ----------
+        scores : (N, 2) float32 tensor
+            :func:`class_scores` of this field's network at ``unit_points``.
+        unit_points : (N, 3) float64
+            The points in the field's unit frame (``normalizer.to_unit``), for the correction.
+
+        Returns
+        -------
+        (N,) float32 in [0, 1]
+        """
+        if len(scores) == 0:
             return np.zeros(0, np.float32)
-        if self.correction is not None:
-            return torch.sigmoid(torch.cat(out) + torch.from_numpy(self.correction.query(unit64))).numpy()
-        return torch.cat(out).numpy().astype(np.float32)
+        if self.correction is None:
+            return torch.softmax(scores, dim=-1)[:, 1].numpy().astype(np.float32)
+        # on the log-odds (the two class scores' difference), then back to p
+        log_odds = scores[:, 1] - scores[:, 0]
+        return torch.sigmoid(log_odds + torch.from_numpy(self.correction.query(unit_points))).numpy()
 
     def save(self, folder: str | os.PathLike) -> Path:
         """Write ``field.safetensors`` and ``field.json`` into ``folder`` (created if needed)."""
@@ -158,6 +169,21 @@ class HighlightField:
 
 
 # -- the two files of a saved field (shared with hl.stylize's StyleField) ---------------------------
+
+@torch.no_grad()
+def class_scores(mlp: FieldMLP, unit_points: torch.Tensor, batch_size: int = 65536) -> torch.Tensor:
+    """The network's two class scores (N, 2) float32, on the CPU, at ``unit_points`` (N, 3) float32.
+
+    In chunks of ``batch_size`` points (the (chunk, width) activations bound the memory), in eval
+    mode, on the network's device.
+    """
+    device = next(mlp.parameters()).device
+    was_training = mlp.training
+    mlp.eval()
+    out = [mlp.net(chunk.to(device)).cpu() for chunk in torch.split(unit_points, batch_size)]
+    mlp.train(was_training)
+    return torch.cat(out) if out else torch.zeros((0, 2))
+
 
 def write_field_files(folder: str | os.PathLike, mlp: torch.nn.Module, record: dict,
                       weights_file: str, meta_file: str, extra: dict | None = None) -> Path:

@@ -82,7 +82,7 @@ class HighlightedMesh:
     field: HighlightField | None = None
 
     def __post_init__(self):
-        mesh = validate_mesh(self.V, self.F)
+        mesh = validate_mesh(self.V, self.F, notes=False)  # checked, not reported: load_mesh reports a file's notes
         self.V, self.F = mesh.V, mesh.F
         self.p = validate_probabilities(self.p, len(self.V))
 

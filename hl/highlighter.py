@@ -232,13 +232,17 @@ class Highlighter:
                                                                           device=self.device), 65536)]
         return torch.cat(values).cpu()
 
-    def _result(self, mlp: FieldMLP, state: TrainingState, correction=None) -> Highlight:
-        """The highlight of ``mlp`` (plus a refinement's :class:`~hl.field_correction.SurfaceCorrection`)."""
+    def _result(self, mlp: FieldMLP, state: TrainingState, correction=None, scores=None) -> Highlight:
+        """The highlight of ``mlp`` (plus a refinement's :class:`~hl.field_correction.SurfaceCorrection`).
+
+        ``scores``: the network's class scores (n, 2) at the vertices when already evaluated (a
+        refinement's guard has them; :func:`hl.field.class_scores`), so the field is not evaluated twice.
+        """
         meta = {"object": self.config.object, "region": self.config.region, "prompt": self.config.prompt,
                 "guidance": self.guidance.name, "clip": self.config.clip if self.guidance.name == "clip" else None,
                 "iterations": state.iteration}
         field = HighlightField(copy.deepcopy(mlp).eval(), self.normalizer, meta, correction)
-        p = np.clip(field.query(self.mesh.V), 0.0, 1.0)
+        p = np.clip(field.query(self.mesh.V) if scores is None else field.from_scores(scores, self.V_unit), 0.0, 1.0)
         hm = HighlightedMesh(self.mesh.V, self.mesh.F, p, field)
         snapshots = [(it, v.numpy().astype(np.float32)) for it, v in state.snapshots]
         snapshots.append((state.iteration, p))

@@ -340,7 +340,7 @@ def _load_with_trimesh(path: Path) -> tuple[np.ndarray, np.ndarray, int]:
     return V, F, n_polygons
 
 
-def validate_mesh(V, F, source: str | os.PathLike | None = None) -> Mesh:
+def validate_mesh(V, F, source: str | os.PathLike | None = None, notes: bool = True) -> Mesh:
     """Check arrays and return a :class:`Mesh` with canonical dtypes.
 
     Parameters
@@ -349,6 +349,10 @@ def validate_mesh(V, F, source: str | os.PathLike | None = None) -> Mesh:
     F : (m, 3) array_like of int
     source : path, optional
         Named in error messages.
+    notes : bool
+        Look for what validation lets through (duplicate vertices, several components, ...: most of
+        the cost on a big mesh). False leaves ``notes`` empty, for arrays whose notes nobody reads
+        (those of a mesh already loaded and reported).
 
     Returns
     -------
@@ -393,7 +397,8 @@ def validate_mesh(V, F, source: str | os.PathLike | None = None) -> Mesh:
     if scale == 0 or not np.any(area2 > 1e-12 * scale**2):
         raise InputError(f"{name}: every face is degenerate (zero area)")
     mesh = Mesh(V=V, F=F, source=Path(source) if source is not None else None)
-    mesh.notes.extend(_topology_notes(V, F, area2 > 1e-12 * scale**2))
+    if notes:
+        mesh.notes.extend(_topology_notes(V, F, area2 > 1e-12 * scale**2))
     return mesh
 
 

@@ -212,7 +212,7 @@ def at_risk(held: np.ndarray, constrained: np.ndarray, distance: float = RISK_DI
 
     if len(held) == 0 or len(constrained) == 0:
         return np.zeros(0, np.int64)
-    gap, _ = cKDTree(constrained).query(held, distance_upper_bound=distance)
+    gap, _ = cKDTree(constrained).query(held, distance_upper_bound=distance, workers=-1)
     return np.flatnonzero(np.isfinite(gap)).astype(np.int64)
 
 

@@ -156,7 +156,7 @@ def load_source(source) -> Source:
         hm = source.mesh
         if hm.field is None:
             raise InputError("this highlight has no field to continue from")
-        return Source(validate_mesh(hm.V, hm.F), hm.p, hm.field, copy.deepcopy(source.config))
+        return Source(validate_mesh(hm.V, hm.F, notes=False), hm.p, hm.field, copy.deepcopy(source.config))
     if not isinstance(source, (str, Path)):
         raise InputError(f"refine: source must be a run directory or an hl.Highlight, "
                          f"not {type(source).__name__}")
@@ -189,7 +189,7 @@ def _run_mesh(run_dir: Path, hm, record: dict):
         if (mesh is not None and mesh.V.shape == hm.V.shape and np.array_equal(mesh.F, hm.F)
                 and float(np.abs(mesh.V - hm.V).max()) <= 1e-6 * scale):
             return mesh
-    return validate_mesh(hm.V, hm.F, source=run_dir / "highlight.ply")
+    return validate_mesh(hm.V, hm.F, source=run_dir / "highlight.ply", notes=False)  # load_run reported them
 
 
 def _earlier_clicks(field, n_vertices: int) -> dict | None:
@@ -381,7 +381,7 @@ def refine(source, include=(), exclude=(), *, include_points=None, exclude_point
         guard = _Guard(mlp, highlighter.V_unit, src.p, targets, clicks, labels, config.threshold, earlier_offsets,
                        constraint.risky)
         state = _optimise(highlighter, constraint, mlp, settings, src.p, callback, guard)
-        z = guard.verify(mlp)  # the field kept, everywhere (it may fall back to the source)
+        z, scores = guard.verify(mlp)  # the field kept, everywhere (it may fall back to the source)
         record["clicks"]["guard"] = guard.record()
         click_only = state.planned - settings.iterations
         clock.seconds["click-only"] = sum(h["seconds"] for h in state.history[:click_only])
@@ -389,7 +389,7 @@ def refine(source, include=(), exclude=(), *, include_points=None, exclude_point
         added = click_offsets(z, targets, guard.level)
         record["clicks"]["corrected_vertices"] = int(np.count_nonzero(added))
         correction = SurfaceCorrection.from_vertex_offsets(highlighter.V_unit, src.mesh.F, earlier_offsets + added)
-        result = highlighter._result(mlp, state, correction)
+        result = highlighter._result(mlp, state, correction, scores)
         result.field.meta.update(record)
         if clip_lineage:  # what a later refinement with guided iterations rebuilds
             result.field.meta.update(guidance="clip", clip=config.clip)
@@ -576,10 +576,6 @@ class _Guard:
             z = torch.cat([logit(mlp, chunk) for chunk in torch.split(points, 65536)])
         return (z + offsets).cpu().numpy()
 
-    def logits(self, mlp) -> np.ndarray:
-        """The log-odds (n,) float32 of ``mlp`` at every vertex, the source's surface correction included."""
-        return self._logits(mlp, self.points, self.offsets)
-
     def check(self, mlp, iteration: int) -> None:
         import copy
 
@@ -604,15 +600,23 @@ class _Guard:
         if self.checks[-1]["iteration"] != self.best_iteration:
             mlp.load_state_dict(self.best_state)
 
-    def verify(self, mlp) -> np.ndarray:
-        """The log-odds (n,) of the field kept (``mlp``, after :meth:`restore`) at every vertex.
+    def verify(self, mlp) -> tuple[np.ndarray, object]:
+        """The field kept (``mlp``, after :meth:`restore`) at every vertex.
 
         Scored once more with every vertex (the check named ``"whole field"``); should flips beyond
         the watched vertices make it worse than the source, ``mlp`` is set back to the source.
+
+        Returns
+        -------
+        z : (n,) float32
+            Its log-odds, the source's surface correction included.
+        scores : (n, 2) float32 tensor
+            The network's class scores (:func:`hl.field.class_scores`), from which the result's
+            probabilities are read without a second evaluation.
         """
-        z = self.logits(mlp)
+        z, scores = self._whole(mlp)
         if self.best_iteration == 0:
-            return z
+            return z, scores
         mask = z >= self.level
         unseen = int((mask[self.unwatched_far] != self.source[self.unwatched_far]).sum())
         parts = self._parts(mask[self.watched], unseen)
@@ -620,8 +624,14 @@ class _Guard:
         if parts["score"] > 0:
             mlp.load_state_dict(self.source_state)
             self.best_iteration, self.best_score = 0, 0.0
-            z = self.logits(mlp)
-        return z
+            z, scores = self._whole(mlp)
+        return z, scores
+
+    def _whole(self, mlp):
+        from ..field import class_scores
+
+        scores = class_scores(mlp, self.points)
+        return (scores[:, 1] - scores[:, 0]).numpy() + self.offsets.cpu().numpy(), scores
 
     def record(self) -> dict:
         """What ``run.json`` records: the iteration kept, every check, and how many vertices the checks watched."""

@@ -8,6 +8,7 @@ import pytest
 import trimesh
 
 import hl
+import hl.field
 from hl.cli import main as hl_main
 from hl.guidance import TargetGuidance
 from hl.refine.neighbourhood import click_targets
@@ -76,7 +77,7 @@ def test_refine_obeys_clicks_writes_a_new_run_and_leaves_the_source_untouched(ca
     # an ordinary run directory: what hl-edit --run, hl-segment --runs and hl view read
     hm = hl.load_run(out)
     np.testing.assert_array_equal(hm.p, result.probabilities)
-    np.testing.assert_allclose(hm.field.query(V), result.probabilities, atol=1e-6)
+    np.testing.assert_array_equal(hm.field.query(V), result.probabilities)  # what the saved field gives, exactly
     record = json.loads((out / "run.json").read_text())
     assert record["status"] == "complete" and record["iterations_done"] == total
     assert record["refined_from"]["run"] == str(target_run.resolve())
@@ -84,6 +85,23 @@ def test_refine_obeys_clicks_writes_a_new_run_and_leaves_the_source_untouched(ca
     assert json.loads((out / "field.json").read_text())["meta"]["clicks"]["include"] == sorted(include)
     for name in ("renders/final.png", "renders/progress.png", "loss.png", "log.csv", "highlight.ply"):
         assert (out / name).is_file()
+
+
+def test_a_refinement_evaluates_the_whole_field_once(capsule, target_run, monkeypatch):
+    """The guard's last word and the result's probabilities share one evaluation (the cost on a big mesh)."""
+    V, F, _ = capsule
+    include, exclude = clicks_for(V)
+    real = hl.field.class_scores
+    sizes = []
+
+    def counted(mlp, points, batch_size=65536):
+        sizes.append(len(points))
+        return real(mlp, points, batch_size)
+
+    monkeypatch.setattr(hl.field, "class_scores", counted)
+    result = hl.refine(target_run, include, exclude, guidance="none", progress=False)
+    assert sizes.count(len(V)) == 1
+    np.testing.assert_array_equal(result.field.query(V), result.probabilities)
 
 
 def test_the_hold_term_keeps_the_field_where_it_was_away_from_the_clicks(capsule, target_run):

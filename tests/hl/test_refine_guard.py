@@ -46,8 +46,9 @@ def test_flips_beyond_the_watched_vertices_are_counted_once_the_field_kept_is_ev
     guard.check(mlp, 10)
     assert guard.best_iteration == 10  # what the check sees: the click obeyed, nothing else flipped
     guard.restore(mlp)
-    z = guard.verify(mlp)
+    z, scores = guard.verify(mlp)
     record = guard.record()
+    np.testing.assert_array_equal(z, (scores[:, 1] - scores[:, 0]).numpy())  # the scores of the network kept
     assert record["kept_iteration"] == kept
     assert record["checks"][-1]["whole field"] and record["checks"][-1]["collateral"] == far
     if kept:  # nothing flipped beyond the click: the obeying network stays

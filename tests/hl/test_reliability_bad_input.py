@@ -247,6 +247,18 @@ def test_warned_mesh_proceeds(inputs, out, capsys, name, note):
     (out / "view.png").unlink()
 
 
+def test_notes_are_looked_for_only_when_asked(inputs):
+    """A mesh already loaded and reported is checked again without the costly search for notes."""
+    import hl
+
+    mesh = hl.load_mesh(inputs / "two_parts.obj")
+    assert any("2 connected components" in note for note in hl.validate_mesh(mesh.V, mesh.F).notes)
+    again = hl.validate_mesh(mesh.V, mesh.F, notes=False)
+    assert again.notes == [] and np.array_equal(again.V, mesh.V) and np.array_equal(again.F, mesh.F)
+    with pytest.raises(hl.InputError, match="do not exist"):  # the checks themselves still run
+        hl.validate_mesh(mesh.V, mesh.F + len(mesh.V), notes=False)
+
+
 def test_obj_vertex_order_is_the_file_order(inputs):
     """Texture seams and duplicates must not split, merge or reorder vertices (p lines up with the file)."""
     import hl
