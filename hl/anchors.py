@@ -101,7 +101,7 @@ def build_anchors(V: np.ndarray, F: np.ndarray, budget: int | None) -> Anchors:
     cell = None
     for _ in range(30):  # bisect the voxel size until about `budget` cells are occupied
         mid = np.sqrt(lo * hi)
-        n_cells = len(np.unique(np.floor(P / mid).astype(np.int64), axis=0))
+        n_cells = len(np.unique(voxel_keys(P, mid)))
         if n_cells > budget:
             lo = mid
         else:
@@ -109,8 +109,7 @@ def build_anchors(V: np.ndarray, F: np.ndarray, budget: int | None) -> Anchors:
         if hi / lo < 1.02:
             break
     cell = cell or hi
-    keys = np.floor(P / cell).astype(np.int64)
-    _, inverse = np.unique(keys, axis=0, return_inverse=True)
+    _, inverse = np.unique(voxel_keys(P, cell), return_inverse=True)
     inverse = inverse.ravel()
     n_cells = inverse.max() + 1
     means = np.zeros((n_cells, 3))
@@ -121,3 +120,18 @@ def build_anchors(V: np.ndarray, F: np.ndarray, budget: int | None) -> Anchors:
     order = np.lexsort((d, inverse))
     first = order[np.r_[0, np.flatnonzero(np.diff(inverse[order])) + 1]]
     return Anchors(P[first].astype(np.float32), exact=False, spacing=float(cell))
+
+
+def voxel_keys(P: np.ndarray, cell: float) -> np.ndarray:
+    """One int64 per point (n, 3) naming its voxel of side ``cell``, ordered as the voxels' (x, y, z) indices.
+
+    The same cells, in the same order, as ``np.unique`` of the (n, 3) integer voxel indices along
+    ``axis=0``, whose row sort costs seconds on a million points; sorting one integer per point
+    does not. Falls back to the rows' ranks when the grid has too many cells for one int64.
+    """
+    ijk = np.floor(P / cell).astype(np.int64)
+    ijk -= ijk.min(axis=0)
+    size = ijk.max(axis=0) + 1
+    if float(np.prod(size.astype(np.float64))) < 2.0 ** 62:
+        return (ijk[:, 0] * size[1] + ijk[:, 1]) * size[2] + ijk[:, 2]
+    return np.unique(ijk, axis=0, return_inverse=True)[1].ravel().astype(np.int64)

@@ -82,8 +82,8 @@ class Highlight:
 def _as_mesh(mesh) -> Mesh:
     if isinstance(mesh, Mesh):
         return mesh
-    if isinstance(mesh, HighlightedMesh):
-        return validate_mesh(mesh.V, mesh.F)
+    if isinstance(mesh, HighlightedMesh):  # checked when it was made (its notes were reported then, if ever)
+        return validate_mesh(mesh.V, mesh.F, notes=False)
     if isinstance(mesh, (str, Path)):
         return load_mesh(mesh)
     V, F = mesh

@@ -76,3 +76,17 @@ def test_supersampling_antialiases_edges(sphere):
     assert images[1].shape == images[2].shape == (1, 3, 64, 64)
     levels = lambda im: len(torch.unique(im[0, 0].round(decimals=3)))  # noqa: E731
     assert levels(images[2]) > levels(images[1])  # edge pixels get intermediate values
+
+
+def test_voxel_keys_name_the_same_cells_in_the_same_order_as_unique_rows():
+    from hl.anchors import voxel_keys
+
+    P = np.random.default_rng(0).uniform(-1.0, 1.0, size=(5000, 3))
+    for cell in (0.5, 0.05, 1e-3):
+        rows, row_inverse = np.unique(np.floor(P / cell).astype(np.int64), axis=0, return_inverse=True)
+        keys, key_inverse = np.unique(voxel_keys(P, cell), return_inverse=True)
+        assert len(keys) == len(rows)
+        np.testing.assert_array_equal(key_inverse.ravel(), row_inverse.ravel())
+    spread = np.array([[0.0, 0.0, 0.0], [1e7, 1e7, 1e7], [1e7, 0.0, 1e7]])  # too many cells for one int64
+    _, inverse = np.unique(voxel_keys(spread, 1e-3), return_inverse=True)
+    assert inverse.ravel().tolist() == [0, 2, 1]
