@@ -80,7 +80,8 @@ class Anchors:
             from scipy.spatial import cKDTree
 
             self._tree = cKDTree(self.points)
-        dist, index = self._tree.query(points, k=min(K_NEAREST, len(self.points)), workers=-1)  # rows independent: same result
+        # on every core: each point's query is independent, so the result is the same
+        dist, index = self._tree.query(points, k=min(K_NEAREST, len(self.points)), workers=-1)
         dist, index = dist.reshape(len(points), -1), index.reshape(len(points), -1)
         weight = np.exp(-0.5 * (dist / self.spacing) ** 2)
         weight /= np.maximum(weight.sum(axis=1, keepdims=True), 1e-12)

@@ -237,13 +237,16 @@ def _read_obj_lines(text: str, path: Path) -> tuple[np.ndarray, np.ndarray, int]
     return V, F, n_polygons
 
 
-def load_mesh(path: str | os.PathLike) -> Mesh:
+def load_mesh(path: str | os.PathLike, report: bool = True) -> Mesh:
     """Read a triangle mesh file, keeping the file's vertex order.
 
     Parameters
     ----------
     path : str or PathLike
         An OBJ, OFF, PLY, STL, GLB or glTF file.
+    report : bool
+        Log each of the mesh's ``notes`` as a warning (False: a caller that has reported the same
+        geometry's notes already).
 
     Returns
     -------
@@ -283,7 +286,7 @@ def load_mesh(path: str | os.PathLike) -> Mesh:
     mesh = validate_mesh(V, F, source=path)
     if n_polygons:
         mesh.notes.insert(0, f"triangulated {n_polygons} polygon faces (now {mesh.n_faces} triangles)")
-    for note in mesh.notes:
+    for note in mesh.notes if report else ():
         log.warning("%s: %s", path, note)
     return mesh
 

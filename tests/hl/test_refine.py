@@ -170,6 +170,22 @@ def test_hl_refine_cli_with_the_tiny_random_clip(tmp_path, capsys):
     assert hl.refine.refined_run_dir(source).name == "ball-top-refined-2"
 
 
+def test_hl_refine_warns_about_its_meshs_notes_once(tmp_path, capsys):
+    """The run's highlight.ply and its input file are the same geometry: one warning, not one per file."""
+    ball = trimesh.creation.icosphere(subdivisions=2)
+    V = np.concatenate([ball.vertices, ball.vertices[:1]])  # vertex 0 twice
+    mesh = tmp_path / "ball.obj"
+    trimesh.Trimesh(V, ball.faces, process=False).export(mesh)
+    source = tmp_path / "ball-top"
+    assert hl_main(["highlight", str(mesh), "--object", "ball", "--region", "top", "--iterations", "1",
+                    "-o", str(source), *TINY]) == 0
+    capsys.readouterr()
+    assert hl_main(["refine", str(source), "--include", "5", "--click-iterations", "5", "--no-progress",
+                    "-o", str(tmp_path / "refined")]) == 0
+    warnings = [line for line in capsys.readouterr().err.splitlines() if "duplicate vertices" in line]
+    assert len(warnings) == 1, warnings
+
+
 def test_cli_on_a_target_guidance_run_says_it_refines_with_the_clicks_alone(capsule, target_run, tmp_path, capsys):
     V, _, _ = capsule
     include, exclude = clicks_for(V)
