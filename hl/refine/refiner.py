@@ -182,7 +182,7 @@ def _run_mesh(run_dir: Path, hm, record: dict):
     original = record.get("mesh")
     if isinstance(original, str) and Path(original).is_file():
         try:
-            mesh = load_mesh(original, report=False)  # the same geometry as highlight.ply, whose notes load_run reported
+            mesh = load_mesh(original, report=False)  # highlight.ply's geometry: load_run reported its notes
         except InputError:
             mesh = None
         scale = float(np.abs(hm.V).max()) or 1.0
