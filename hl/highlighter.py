@@ -20,7 +20,7 @@ import torch
 from .anchors import build_anchors
 from .checkpoint import CHECKPOINT_FILE, TrainingState, load_checkpoint, save_checkpoint
 from .config import HighlightConfig
-from .field import FieldMLP, HighlightField
+from .field import FieldMLP, HighlightField, class_scores
 from .guidance import ClipGuidance, Guidance
 from .highlighted_mesh import HighlightedMesh
 from .loop import Interrupted, optimise, progress_mode
@@ -227,10 +227,9 @@ class Highlighter:
         return result
 
     def _vertex_values(self, mlp: FieldMLP) -> torch.Tensor:
-        with torch.no_grad():
-            values = [mlp(chunk) for chunk in torch.split(torch.as_tensor(self.V_unit, dtype=torch.float32,
-                                                                          device=self.device), 65536)]
-        return torch.cat(values).cpu()
+        """p (n,) float32 at the vertices, on the CPU (a progress snapshot)."""
+        scores = class_scores(mlp, torch.as_tensor(self.V_unit, dtype=torch.float32))
+        return torch.softmax(scores, dim=-1)[:, 1]
 
     def _result(self, mlp: FieldMLP, state: TrainingState, correction=None, scores=None) -> Highlight:
         """The highlight of ``mlp`` (plus a refinement's :class:`~hl.field_correction.SurfaceCorrection`).

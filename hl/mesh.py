@@ -286,8 +286,9 @@ def load_mesh(path: str | os.PathLike, report: bool = True) -> Mesh:
     mesh = validate_mesh(V, F, source=path)
     if n_polygons:
         mesh.notes.insert(0, f"triangulated {n_polygons} polygon faces (now {mesh.n_faces} triangles)")
-    for note in mesh.notes if report else ():
-        log.warning("%s: %s", path, note)
+    if report:
+        for note in mesh.notes:
+            log.warning("%s: %s", path, note)
     return mesh
 
 

@@ -521,8 +521,7 @@ class _Guard:
         device = next(mlp.parameters()).device
         V_unit = np.asarray(V_unit, np.float32)
         self.points = torch.as_tensor(V_unit, device=device)
-        self.offsets = torch.as_tensor(np.zeros(len(V_unit), np.float32) if offsets is None
-                                       else np.asarray(offsets, np.float32), device=device)
+        self.offsets = np.zeros(len(V_unit), np.float32) if offsets is None else np.asarray(offsets, np.float32)
         self.level = math.log(threshold / (1.0 - threshold)) if 0.0 < threshold < 1.0 else 0.0
         source_p = np.asarray(source_p, np.float64)
         self.source = source_p >= threshold
@@ -537,7 +536,7 @@ class _Guard:
         near_level = np.flatnonzero(np.abs(z0 - self.level) < WATCH_MARGIN)
         self.watched = np.union1d(np.union1d(targets.vertices, near_clicks), near_level).astype(np.int64)
         self.watched_points = self.points[torch.as_tensor(self.watched, device=device)]
-        self.watched_offsets = self.offsets[torch.as_tensor(self.watched, device=device)]
+        self.watched_offsets = self.offsets[self.watched]
         unwatched = np.ones(len(V_unit), bool)
         unwatched[self.watched] = False
         self.unwatched_far = unwatched & self.far
@@ -567,21 +566,21 @@ class _Guard:
     def score(self, mask: np.ndarray) -> float:
         return self._parts(mask)["score"]
 
-    def _logits(self, mlp, points, offsets) -> np.ndarray:
-        import torch
+    @staticmethod
+    def _evaluate(mlp, points, offsets: np.ndarray):
+        """The log-odds (k,) float32 at ``points`` with the surface correction ``offsets``, and the class scores."""
+        from ..field import class_scores
 
-        from .constraint import logit
-
-        with torch.no_grad():
-            z = torch.cat([logit(mlp, chunk) for chunk in torch.split(points, 65536)])
-        return (z + offsets).cpu().numpy()
+        scores = class_scores(mlp, points)
+        return (scores[:, 1] - scores[:, 0]).numpy() + offsets, scores
 
     def check(self, mlp, iteration: int) -> None:
         import copy
 
         if self.checks and self.checks[-1]["iteration"] == iteration:
             return
-        parts = self._parts(self._logits(mlp, self.watched_points, self.watched_offsets) >= self.level)
+        z, _ = self._evaluate(mlp, self.watched_points, self.watched_offsets)
+        parts = self._parts(z >= self.level)
         self.checks.append({"iteration": iteration, **parts})
         if parts["score"] <= self.best_score:
             self.best_score, self.best_iteration = parts["score"], iteration
@@ -614,7 +613,7 @@ class _Guard:
             The network's class scores (:func:`hl.field.class_scores`), from which the result's
             probabilities are read without a second evaluation.
         """
-        z, scores = self._whole(mlp)
+        z, scores = self._evaluate(mlp, self.points, self.offsets)
         if self.best_iteration == 0:
             return z, scores
         mask = z >= self.level
@@ -624,14 +623,8 @@ class _Guard:
         if parts["score"] > 0:
             mlp.load_state_dict(self.source_state)
             self.best_iteration, self.best_score = 0, 0.0
-            z, scores = self._whole(mlp)
+            z, scores = self._evaluate(mlp, self.points, self.offsets)
         return z, scores
-
-    def _whole(self, mlp):
-        from ..field import class_scores
-
-        scores = class_scores(mlp, self.points)
-        return (scores[:, 1] - scores[:, 0]).numpy() + self.offsets.cpu().numpy(), scores
 
     def record(self) -> dict:
         """What ``run.json`` records: the iteration kept, every check, and how many vertices the checks watched."""
