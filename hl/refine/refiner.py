@@ -16,7 +16,8 @@ as depth, creases and distance allow), and optimises in two phases:
 and then settles on the surface what the network could not draw
 (:mod:`hl.refine.snap`): every vertex a click decides that the field still
 puts on the other side gets a log-odds offset, stored with the field as a
-:class:`~hl.field_correction.SurfaceCorrection`.
+:class:`~hl.field_correction.SurfaceCorrection`; where the guard kept the
+source network, so do the network's moves within the clicks' reach.
 
 It writes a new ordinary run directory; the source run is only read. What
 a click does not change (rasteriser, anchors, views, CLIP and its text
@@ -386,6 +387,9 @@ def refine(source, include=(), exclude=(), *, include_points=None, exclude_point
         click_only = state.planned - settings.iterations
         clock.seconds["click-only"] = sum(h["seconds"] for h in state.history[:click_only])
         clock.seconds["guided"] = sum(h["seconds"] for h in state.history[click_only:])
+        kept = guard.reached_moves()
+        if kept.any():  # the source network kept: the correction keeps its moves within the reach
+            targets = dataclasses.replace(targets, decided=targets.decided | kept)
         added = click_offsets(z, targets, guard.level)
         record["clicks"]["corrected_vertices"] = int(np.count_nonzero(added))
         correction = SurfaceCorrection.from_vertex_offsets(highlighter.V_unit, src.mesh.F, earlier_offsets + added)
@@ -506,7 +510,9 @@ class _Guard:
     :data:`~hl.refine.constraint.RISK_DISTANCE`, where a click drags the smooth field along) and those within ``WATCH_MARGIN`` of the threshold anywhere. That is
     what keeps a check cheap on a big mesh. The field kept is then evaluated everywhere once
     (:meth:`verify`, which the correction needs anyway); should flips outside the watched vertices
-    make it score worse than the source, the source network is kept instead.
+    make it score worse than the source, the source network is kept instead. Where the source
+    network is kept, the network's moves within the clicks' reach are kept on the surface instead
+    (:meth:`reached_moves`): they change nothing beyond the reach.
     """
 
     def __init__(self, mlp, V_unit: np.ndarray, source_p: np.ndarray, targets, clicks: np.ndarray,
@@ -552,16 +558,21 @@ class _Guard:
         self.source_state = copy.deepcopy(mlp.state_dict())
         self.best_iteration, self.best_state = 0, self.source_state  # the source field
         self.checks: list[dict] = [{"iteration": 0, **self._parts(self.w_source)}]
+        # the moves within the clicks' reach of the check that moved most (by click weight; see reached_moves)
+        self.most_gain, self.most_moved = 0.0, np.zeros(len(self.w_reached), bool)
 
     def _parts(self, mask: np.ndarray, unseen: int = 0) -> dict:
         """Score of a mask at the watched vertices (``unseen``: flips beyond the reach elsewhere)."""
         collateral = int((mask[self.w_far] != self.w_source[self.w_far]).sum()) + unseen
         wrong = mask[self.w_clicks] != self.labels
-        reached, before = mask[self.w_reached], self.w_source[self.w_reached]
-        moved = (reached == self.reached_label) & (before != self.reached_label)
-        gain = float((self.reached_weight * moved).sum())
+        gain = float((self.reached_weight * self._moved(mask)).sum())
         return {"collateral": collateral, "disobeyed": int(wrong.sum()), "gain": round(gain, 3),
                 "score": round(collateral - gain, 3)}
+
+    def _moved(self, mask: np.ndarray) -> np.ndarray:
+        """(k,) bool over the reached vertices: which a mask at the watched vertices moves to their click's side."""
+        reached, before = mask[self.w_reached], self.w_source[self.w_reached]
+        return (reached == self.reached_label) & (before != self.reached_label)
 
     def score(self, mask: np.ndarray) -> float:
         return self._parts(mask)["score"]
@@ -580,8 +591,11 @@ class _Guard:
         if self.checks and self.checks[-1]["iteration"] == iteration:
             return
         z, _ = self._evaluate(mlp, self.watched_points, self.watched_offsets)
-        parts = self._parts(z >= self.level)
+        mask = z >= self.level
+        parts = self._parts(mask)
         self.checks.append({"iteration": iteration, **parts})
+        if 0 < parts["gain"] >= self.most_gain:
+            self.most_gain, self.most_moved = parts["gain"], self._moved(mask)
         if parts["score"] <= self.best_score:
             self.best_score, self.best_iteration = parts["score"], iteration
             self.best_state = copy.deepcopy(mlp.state_dict())
@@ -626,10 +640,23 @@ class _Guard:
             z, scores = self._evaluate(mlp, self.points, self.offsets)
         return z, scores
 
+    def reached_moves(self) -> np.ndarray:
+        """(k,) bool over the vertices the clicks reach (``targets.vertices``): what to keep on the surface.
+
+        Where the network kept is the source's (after :meth:`verify`), its moves within the reach
+        are not lost: those of the check that moved most (by click weight), the moves the network
+        made towards the clicks' evidence but not without flipping more beyond it. Kept as surface
+        offsets, they change nothing beyond the reach. Where another network is kept: none.
+        """
+        if self.best_iteration != 0:
+            return np.zeros(len(self.w_reached), bool)
+        return self.most_moved
+
     def record(self) -> dict:
-        """What ``run.json`` records: the iteration kept, every check, and how many vertices the checks watched."""
+        """What ``run.json`` records: the iteration kept, every check, how many vertices the checks watched
+        and how many moves within the reach the correction keeps (:meth:`reached_moves`)."""
         return {"kept_iteration": self.best_iteration, "watched_vertices": int(len(self.watched)),
-                "checks": self.checks}
+                "moves_kept_on_the_surface": int(self.reached_moves().sum()), "checks": self.checks}
 
 
 class _Clock:

@@ -122,6 +122,26 @@ def test_the_hold_term_keeps_the_field_where_it_was_away_from_the_clicks(capsule
     assert worst(held) <= 0.02 * far.sum() and worst(loose) > 0.1 * far.sum()
 
 
+def test_where_the_guard_keeps_the_source_network_the_moves_within_the_reach_stay_on_the_surface(capsule, target_run):
+    """An optimisation that swings the whole field: the source network is kept, and what it moved within the
+    clicks' reach is kept as surface offsets, onto the clicks' sides; nothing beyond the reach changes."""
+    V, F, _ = capsule
+    include, exclude = clicks_for(V)
+    source = hl.load_run(target_run)
+    targets = click_targets(surface_graph(V, F), np.array(include), np.array(exclude), source.p >= 0.5,
+                            RefineConfig().reach)
+    far = targets.hold == 1
+    swung = hl.refine(target_run, include, exclude, guidance="none", progress=False, hold=0.0, click_lr=0.05,
+                      click_iterations=10)
+    record = swung.field.meta["clicks"]
+    assert record["guard"]["kept_iteration"] == 0 and record["guard"]["moves_kept_on_the_surface"] > 0
+    np.testing.assert_array_equal(swung.mask[far], source.mask[far])
+    changed = np.flatnonzero(swung.mask != source.mask)
+    assert len(changed) >= record["guard"]["moves_kept_on_the_surface"]
+    side = dict(zip(targets.vertices.tolist(), targets.targets > 0.5))
+    assert all(swung.mask[v] == side[v] for v in changed)
+
+
 def test_refining_a_refined_result_keeps_the_earlier_clicks(capsule, target_run):
     V, _, _ = capsule
     include, exclude = clicks_for(V)

@@ -63,3 +63,24 @@ def test_vertices_near_the_threshold_and_near_the_clicks_are_watched():
     source_p[5] = 0.3  # log-odds -0.85: within the watch margin of the threshold
     guard = _Guard(constant_field(-4.6), V, source_p, one_click(len(V)), np.array([0]), np.array([True]), 0.5)
     assert guard.watched.tolist() == [0, 5, 21]
+
+
+def test_where_the_source_network_is_kept_its_moves_within_the_reach_are_kept_for_the_surface():
+    V = np.concatenate([points(30), [[0.02, 0.0, 0.0], [0.0, 0.02, 0.0]]])  # vertices 31, 32: reached by the click
+    n = len(V)
+    hold = np.ones(n, np.float32)
+    hold[[0, 31, 32]] = [0.0, 0.2, 0.6]
+    targets = ClickTargets(np.array([0, 31, 32]), np.ones(3, np.float32), np.array([1.0, 0.8, 0.4], np.float32),
+                           hold, np.array([True, False, False]), np.array([True, False, False]))
+    mlp = constant_field(-4.6)  # all out, far from the threshold: the 30 far vertices are not watched
+    guard = _Guard(mlp, V, np.full(n, 0.01), targets, np.array([0]), np.array([True]), 0.5)
+    assert not guard.reached_moves().any()  # nothing checked yet
+    with torch.no_grad():  # everything in: the click and what it reaches obeyed, and the 30 far vertices flipped
+        mlp.net[-1].bias.copy_(torch.tensor([0.0, 5.0]))
+    guard.check(mlp, 10)
+    assert guard.best_iteration == 10 and not guard.reached_moves().any()  # that network is kept (for now)
+    guard.restore(mlp)
+    guard.verify(mlp)  # 30 flips beyond the reach against a gain of 2.2: back to the source network
+    assert guard.best_iteration == 0
+    assert guard.reached_moves().tolist() == [True, True, True]
+    assert guard.record()["moves_kept_on_the_surface"] == 3
