@@ -42,8 +42,9 @@ import numpy as np
 
 from .surface import SurfaceGraph
 
-#: A click next to the boundary counts as this deep (share of the bounding-box diagonal).
-MIN_DEPTH = 0.03
+#: A click next to the boundary counts as this deep (share of the bounding-box diagonal): about two
+#: rings on meshes of 5-15k vertices (mean edge 0.7-1.1 % of the diagonal on PSB Human and L-PSB airplanes).
+MIN_DEPTH = 0.02
 #: A click reaches along the surface this many times its depth (at most ``reach``).
 SPREAD = 3.0
 #: The weight falls from 1 at the click's depth to 0 at this many times it.

@@ -11,9 +11,9 @@ from hl.refine.surface import CONVEX_SHARE, CREASE_WEIGHT, edge_graph, surface_g
 from scipy.sparse.csgraph import dijkstra
 
 
-def two_spheres(gap=0.05):
-    """Two icospheres (642 vertices each) whose surfaces are ``gap`` apart in space."""
-    a = trimesh.creation.icosphere(subdivisions=3)
+def two_spheres(gap=0.05, subdivisions=3):
+    """Two icospheres (642 vertices each; 2562 with 4 subdivisions) whose surfaces are ``gap`` apart in space."""
+    a = trimesh.creation.icosphere(subdivisions=subdivisions)
     b = a.copy()
     b.apply_translation([2 + gap, 0, 0])
     both = trimesh.util.concatenate([a, b])
@@ -87,9 +87,9 @@ def test_a_click_never_crosses_the_boundary_of_the_current_region():
 
 
 def test_a_click_deep_in_a_wholly_wrong_region_clears_it_and_one_on_its_edge_only_a_shallow_band():
-    V, F = two_spheres()
-    first = np.arange(len(V)) < 642
-    mask = first & (V[:, 1] > 0.5)  # a cap of about 70 vertices, 0.5 deep at its top
+    V, F = two_spheres(subdivisions=4)  # fine enough that the ring next to the boundary is shallower than MIN_DEPTH
+    first = np.arange(len(V)) < len(V) // 2
+    mask = first & (V[:, 1] > 0.5)  # a cap of about 650 vertices, 0.5 deep at its top
     top = int(np.argmax(np.where(first, V[:, 1], -np.inf)))
     weight, _, _ = spread_of(V, F, mask, exclude=[top], reach=1.0)
     assert (weight[mask] > 0.5).mean() > 0.9
@@ -184,14 +184,15 @@ def test_creases_take_a_toll_on_their_vertices():
 
 def test_a_click_decides_only_what_lies_no_deeper_than_itself():
     """Next to the boundary a click counts as MIN_DEPTH deep and reaches that far, but decides only its own depth."""
-    u, v = np.meshgrid(np.linspace(-1, 1, 61), np.linspace(-1, 1, 61))  # a flat sheet, 1/30 between vertices
+    k = 121  # a flat sheet, 1/60 between vertices: MIN_DEPTH is a few rings
+    u, v = np.meshgrid(np.linspace(-1, 1, k), np.linspace(-1, 1, k))
     V = np.stack([u.ravel(), v.ravel(), np.zeros(u.size)], axis=1)
-    ids = np.arange(61 * 61).reshape(61, 61)
+    ids = np.arange(k * k).reshape(k, k)
     a, b, c, d = ids[:-1, :-1].ravel(), ids[:-1, 1:].ravel(), ids[1:, :-1].ravel(), ids[1:, 1:].ravel()
     F = np.concatenate([np.stack([a, b, d], 1), np.stack([a, d, c], 1)]).astype(np.int64)
     mask = V[:, 0] > 0.0
     depth = dijkstra(edge_graph(V, F), directed=False, indices=np.flatnonzero(~mask), min_only=True)
-    edge = int(np.argmin(np.where(mask, np.abs(V[:, 0] - 1 / 30) + np.abs(V[:, 1]), np.inf)))  # one ring inside
+    edge = int(np.argmin(np.where(mask, np.abs(V[:, 0] - 1 / 60) + np.abs(V[:, 1]), np.inf)))  # one ring inside
     weight, _, targets = spread_of(V, F, mask, exclude=[edge])
     assert targets.spreads[0]["depth"] == pytest.approx(MIN_DEPTH)
     decided = np.zeros(len(V), bool)
