@@ -511,7 +511,7 @@ class _Guard:
     what keeps a check cheap on a big mesh. The field kept is then evaluated everywhere once
     (:meth:`verify`, which the correction needs anyway); should flips outside the watched vertices
     make it score worse than the source, the source network is kept instead. Where the source
-    network is kept, the network's moves within the clicks' reach are kept on the surface instead
+    network is kept, the network's moves within the clicks' reach go to the surface correction
     (:meth:`reached_moves`): they change nothing beyond the reach.
     """
 

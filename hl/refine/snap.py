@@ -13,8 +13,8 @@ log-odds offset onto the click's side, as far past the threshold as it was
 short of it and at least :data:`MARGIN`. Where the evidence fades (deeper
 than the click, towards the end of its reach or an opposite click) the
 network decides. The offsets are stored with the field as a
-:class:`~hl.field_correction.SurfaceCorrection`
-and carried by later refinements; they touch no vertex a click does not decide.
+:class:`~hl.field_correction.SurfaceCorrection` and carried by later
+refinements; they touch no vertex a click does not decide.
 """
 
 from __future__ import annotations
