@@ -387,9 +387,9 @@ def refine(source, include=(), exclude=(), *, include_points=None, exclude_point
         click_only = state.planned - settings.iterations
         clock.seconds["click-only"] = sum(h["seconds"] for h in state.history[:click_only])
         clock.seconds["guided"] = sum(h["seconds"] for h in state.history[click_only:])
-        kept = guard.reached_moves()
-        if kept.any():  # the source network kept: the correction keeps its moves within the reach
-            targets = dataclasses.replace(targets, decided=targets.decided | kept)
+        moves = guard.reached_moves()
+        if moves.any():  # the source network kept: the correction keeps its moves within the reach
+            targets = dataclasses.replace(targets, decided=targets.decided | moves)
         added = click_offsets(z, targets, guard.level)
         record["clicks"]["corrected_vertices"] = int(np.count_nonzero(added))
         correction = SurfaceCorrection.from_vertex_offsets(highlighter.V_unit, src.mesh.F, earlier_offsets + added)
