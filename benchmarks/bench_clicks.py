@@ -140,13 +140,17 @@ def iou(mask, truth) -> float:
     return float((mask & truth).sum() / max((mask | truth).sum(), 1))
 
 
-def run_case(mesh, labels, part, start, guidance_choice, fit_iterations, options, protocol="centre", threads=0,
-             cache: Path | None = None):
+def fit_wrong_start(mesh, wrong: np.ndarray, fit_iterations: int, threads: int = 0, cache: Path | None = None):
+    """The field fitted to a wrong start (TargetGuidance), or the one kept in ``cache``.
+
+    Returns
+    -------
+    (HighlightedMesh, source)
+        The fit, and what ``hl.refine`` continues from: the run directory ``cache`` when there is one.
+    """
     import hl
     from hl.guidance import TargetGuidance
 
-    truth = face_part_to_vertices(mesh.F, labels == part, mesh.n_vertices) > 0.5
-    wrong = wrong_start(mesh.V, mesh.F, labels, part, truth, start)
     config = hl.preset("paper", object="object", region="part")  # the prompt is unused by TargetGuidance
     config.optim.iterations = fit_iterations
     config.optim.lr = 2e-3
@@ -155,10 +159,24 @@ def run_case(mesh, labels, part, start, guidance_choice, fit_iterations, options
     config.render.resolution = 128
     config.threads = threads  # the refinements inherit it
     if cache is not None and (cache / "probabilities.npy").is_file():  # the same wrong fit as before
-        result, source = hl.load_run(cache), cache  # (refine continues a run directory, not a loaded mesh)
-    else:
-        result = source = hl.highlight(mesh, config=config, guidance=TargetGuidance(wrong), progress=False,
-                                       run_dir=cache)
+        return hl.load_run(cache), cache  # (refine continues a run directory, not a loaded mesh)
+    result = hl.highlight(mesh, config=config, guidance=TargetGuidance(wrong), progress=False, run_dir=cache)
+    return result, result
+
+
+def fit_cache(folder: Path, data: str, start: str, mesh_path: Path, fit_iterations: int, threads: int) -> Path:
+    """The run directory in ``folder`` that keeps one wrong start's fit (``--cache``)."""
+    return folder / f"{data}-{start}-{mesh_path.stem}-{fit_iterations}-threads{threads}"
+
+
+def run_case(mesh, labels, part, start, guidance_choice, fit_iterations, options, protocol="centre", threads=0,
+             cache: Path | None = None):
+    import hl
+    from hl.guidance import TargetGuidance
+
+    truth = face_part_to_vertices(mesh.F, labels == part, mesh.n_vertices) > 0.5
+    wrong = wrong_start(mesh.V, mesh.F, labels, part, truth, start)
+    result, source = fit_wrong_start(mesh, wrong, fit_iterations, threads, cache)
     scores, seconds, optimising = {0: iou(result.mask, truth)}, [], []
     for k in range(1, max(REPORT_AT) + 1):
         earlier = result.field.meta.get("clicks") or {}
@@ -235,6 +253,20 @@ def summary(folder: Path) -> None:
     print_table(table, f"Median vertex IoU to the true part after k clicks, over the cases in {folder}")
 
 
+def set_spread(spread: float | None, depth_slack: float | None) -> None:
+    """Set the spread's constants (``hl.refine.neighbourhood``; not options of ``hl.refine``); None keeps one."""
+    import hl.refine.neighbourhood as neighbourhood
+
+    if depth_slack is not None:
+        if not depth_slack > 1:
+            raise SystemExit("--depth-slack must be > 1")
+        neighbourhood.DEPTH_SLACK = depth_slack
+    if spread is not None:
+        if not spread > 0:
+            raise SystemExit("--spread must be > 0")
+        neighbourhood.SPREAD = spread
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--data", choices=("human", "airplanes"), default="human")
@@ -252,6 +284,9 @@ def main():
     parser.add_argument("--reach", type=float, default=None, help="farthest a click spreads (default: hl.refine's)")
     parser.add_argument("--depth-slack", type=float, default=None,
                         help="how much deeper than a click it spreads, > 1 (default: hl.refine.neighbourhood's)")
+    parser.add_argument("--spread", type=float, default=None,
+                        help="how far along the surface a click reaches, in times its depth, > 0 "
+                             "(default: hl.refine.neighbourhood's)")
     parser.add_argument("--threads", type=int, default=0,
                         help="torch CPU threads (default 0: torch's choice); on a crowded machine 1 wastes less")
     parser.add_argument("--save", type=Path, metavar="DIR", help="also write each case's row to DIR as JSON")
@@ -266,23 +301,19 @@ def main():
     import hl
 
     logging.getLogger("hl").setLevel(logging.ERROR)
-    if args.depth_slack is not None:  # a constant of the spread, not an option of hl.refine: set it here
-        if not args.depth_slack > 1:
-            raise SystemExit("--depth-slack must be > 1")
-        import hl.refine.neighbourhood
-
-        hl.refine.neighbourhood.DEPTH_SLACK = args.depth_slack
+    set_spread(args.spread, args.depth_slack)
     options = {name: getattr(args, name) for name in ("iterations", "click_iterations", "reach")
                if getattr(args, name) is not None}
     setting = {"data": args.data, "start": args.start, "protocol": args.protocol, "guidance": args.guidance,
                **{name: options.get(name, "default") for name in ("iterations", "click_iterations", "reach")}}
-    if args.depth_slack is not None:
-        setting["depth_slack"] = args.depth_slack
+    for name in ("spread", "depth_slack"):
+        if getattr(args, name) is not None:
+            setting[name] = getattr(args, name)
     rows = []
     for name, path, labels, part in list(labelled_cases(args.data))[args.skip:args.skip + args.limit]:
         mesh = hl.load_mesh(path)
-        cache = None if args.cache is None else \
-            args.cache / f"{args.data}-{args.start}-{path.stem}-{args.fit_iterations}-threads{args.threads}"
+        cache = None if args.cache is None else fit_cache(args.cache, args.data, args.start, path, args.fit_iterations,
+                                                           args.threads)
         results = run_case(mesh, labels, part, args.start, args.guidance, args.fit_iterations, options,
                            args.protocol, args.threads, cache)
         rows.append(case_row(name, mesh, *results))
