@@ -45,10 +45,13 @@ from .surface import SurfaceGraph
 #: A click next to the boundary counts as this deep (share of the bounding-box diagonal): about two
 #: rings on meshes of 5-15k vertices (mean edge 0.7-1.1 % of the diagonal on PSB Human and L-PSB airplanes).
 MIN_DEPTH = 0.02
-#: A click reaches along the surface this many times its depth (at most ``reach``).
-SPREAD = 3.0
-#: The weight falls from 1 at the click's depth to 0 at this many times it.
-DEPTH_SLACK = 1.5
+#: A click reaches along the surface this many times its depth (at most ``reach``). What a first click decides
+#: (no deeper than itself) is right almost everywhere, so reaching farther along the error pays
+#: (docs/refine.md, benchmarks/bench_click_claims.py).
+SPREAD = 4.0
+#: The weight falls from 1 at the click's depth to 0 at this many times it. Deeper than a click just outside a
+#: true edge lies the true part: there a first click's weight was 60% right at 1.5, 75% at 1.25.
+DEPTH_SLACK = 1.25
 #: Towards an opposite click the weight falls from 1 to 0 over this share of the two clicks' separation,
 #: reaching 0 where the vertex is equally near both.
 BISECTOR = 0.5
