@@ -47,6 +47,9 @@ all saved cases, one row per data set and start:
 ``--cache DIR`` keeps each wrong start's fitted run (one run directory per
 data set, start, mesh, fit length and thread count) and reuses it, so that
 a second protocol or setting on the same cases costs the clicks only.
+``--spread`` and ``--depth-slack`` set the two constants of a click's spread
+(``hl.refine.neighbourhood``): ``--spread 3 --depth-slack 1.5`` gives the
+version before stop 26.
 """
 
 from __future__ import annotations

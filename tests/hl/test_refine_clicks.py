@@ -6,7 +6,7 @@ import trimesh
 
 from hl.errors import InputError
 from hl.refine.clicks import check_vertex_ids, merge_clicks, snap_to_vertices
-from hl.refine.neighbourhood import DEPTH_SLACK, MIN_DEPTH, click_targets
+from hl.refine.neighbourhood import DEPTH_SLACK, FLAT, MIN_DEPTH, SPREAD, click_targets
 from hl.refine.surface import CONVEX_SHARE, CREASE_WEIGHT, edge_graph, surface_graph
 from scipy.sparse.csgraph import dijkstra
 
@@ -182,14 +182,41 @@ def test_creases_take_a_toll_on_their_vertices():
     assert np.allclose(np.unique(np.round(convex.bend, 9)), [0.0, CONVEX_SHARE * bend])
 
 
-def test_a_click_decides_only_what_lies_no_deeper_than_itself():
-    """Next to the boundary a click counts as MIN_DEPTH deep and reaches that far, but decides only its own depth."""
-    k = 121  # a flat sheet, 1/60 between vertices: MIN_DEPTH is a few rings
+def flat_sheet(k=121):
+    """A flat (k*k,) vertex sheet on [-1, 1]^2, 2/(k-1) between vertices, and its triangles."""
     u, v = np.meshgrid(np.linspace(-1, 1, k), np.linspace(-1, 1, k))
     V = np.stack([u.ravel(), v.ravel(), np.zeros(u.size)], axis=1)
     ids = np.arange(k * k).reshape(k, k)
     a, b, c, d = ids[:-1, :-1].ravel(), ids[:-1, 1:].ravel(), ids[1:, :-1].ravel(), ids[1:, 1:].ravel()
     F = np.concatenate([np.stack([a, b, d], 1), np.stack([a, d, c], 1)]).astype(np.int64)
+    return V, F
+
+
+def test_a_click_reaches_spread_times_its_depth_and_no_deeper_than_depth_slack_times_it():
+    """On a flat sheet (no creases) the spread's extent is its two constants' times the click's depth."""
+    V, F = flat_sheet()
+    mask = V[:, 0] > 0.0  # the right half highlighted; an "out" click in it, 0.1 from its edge
+    click = int(np.argmin(np.abs(V[:, 0] - 0.1) + np.abs(V[:, 1])))
+    lengths = edge_graph(V, F)
+    depth = dijkstra(lengths, directed=False, indices=np.flatnonzero(~mask), min_only=True)
+    along = dijkstra(lengths, directed=False, indices=click)
+    weight, _, targets = spread_of(V, F, mask, exclude=[click])
+    diagonal = np.linalg.norm(V.max(axis=0) - V.min(axis=0))
+    d = depth[click]
+    record = targets.spreads[0]
+    assert record["depth"] == pytest.approx(d / diagonal)
+    assert record["reach"] == pytest.approx(SPREAD * d / diagonal)
+    reached = weight > 0
+    assert np.all(depth[reached] < DEPTH_SLACK * d + 1e-9) and np.all(along[reached] < SPREAD * d + 1e-9)
+    # full weight no deeper than the click and within 1 - 1/FLAT of the reach; beyond, a fade, not a cut
+    full = (depth <= d) & (along <= (1 - 1 / FLAT) * SPREAD * d * 0.95) & mask
+    assert np.all(weight[full] == 1.0)
+    assert ((weight > 0) & (weight < 1) & (depth > d) & (along < 0.5 * d)).any()
+
+
+def test_a_click_decides_only_what_lies_no_deeper_than_itself():
+    """Next to the boundary a click counts as MIN_DEPTH deep and reaches that far, but decides only its own depth."""
+    V, F = flat_sheet()  # 1/60 between vertices: MIN_DEPTH is a few rings
     mask = V[:, 0] > 0.0
     depth = dijkstra(edge_graph(V, F), directed=False, indices=np.flatnonzero(~mask), min_only=True)
     edge = int(np.argmin(np.where(mask, np.abs(V[:, 0] - 1 / 60) + np.abs(V[:, 1]), np.inf)))  # one ring inside
