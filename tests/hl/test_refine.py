@@ -1,17 +1,19 @@
 """hl.refine / hl refine: clicks are obeyed, the source run is untouched, the new run is an ordinary run."""
 
+import contextlib
 import json
 from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 import trimesh
 
 import hl
 import hl.field
 from hl.cli import main as hl_main
 from hl.guidance import TargetGuidance
-from hl.refine.neighbourhood import click_targets
+from hl.refine.neighbourhood import SPREAD, click_targets
 from hl.refine.refiner import RefineConfig
 from hl.refine.session import clear_sessions
 from hl.refine.surface import surface_graph
@@ -257,16 +259,30 @@ def grown_run(capsule, tmp_path_factory):
     """A run fitted (TargetGuidance) to a WRONG region: the top of the cap (z > 0.78) grown down to z > 0.63.
 
     (The capsule's cylinder has no vertices between its two end rings at z = +-0.6, so the band
-    lies on the hemisphere: up to three rings of 24 vertices; the short fit gets one to three.)
+    lies on the hemisphere: up to three rings of 24 vertices. The short fit gets one ring with 2 torch
+    threads and all three with 1; the fit pins 1, since the count is process-wide and earlier tests
+    leave it at either.)
     """
     V, F, _ = capsule
     config = hl.preset("paper", object="capsule", region="top")
     config.up = "z"
     config.optim.iterations, config.optim.lr = 150, 2e-3
     config.views.bank_size, config.views.primary_view, config.render.resolution = 16, (0.0, 0.0), 64
+    config.threads = 1  # (the refinements of this run inherit it)
     run_dir = tmp_path_factory.mktemp("runs") / "capsule-grown"
-    hl.highlight((V, F), config=config, guidance=TargetGuidance(V[:, 2] > 0.63), run_dir=run_dir, progress=False)
+    with torch_threads_kept():
+        hl.highlight((V, F), config=config, guidance=TargetGuidance(V[:, 2] > 0.63), run_dir=run_dir, progress=False)
     return run_dir
+
+
+@contextlib.contextmanager
+def torch_threads_kept():
+    """Restore torch's process-wide thread count on leaving (a run sets it from its config)."""
+    threads = torch.get_num_threads()
+    try:
+        yield
+    finally:
+        torch.set_num_threads(threads)
 
 
 def test_a_click_just_outside_the_true_edge_is_obeyed_and_keeps_the_part(capsule, grown_run):
@@ -275,7 +291,8 @@ def test_a_click_just_outside_the_true_edge_is_obeyed_and_keeps_the_part(capsule
     assert np.all(start[truth]) and (start & ~truth).sum() >= 20  # the whole top and a band below it (1-3 rings)
     spill = np.flatnonzero(start & ~truth)
     click = int(spill[np.argmax(V[spill, 2])])  # the wrong vertex nearest the true edge (z = 0.78)
-    result = hl.refine(grown_run, exclude=[click], guidance="none", progress=False)
+    with torch_threads_kept():
+        result = hl.refine(grown_run, exclude=[click], guidance="none", progress=False, reach=0.5)
     mask = result.mask
     assert not mask[click]
     assert mask[truth].mean() >= 0.98  # the part the click's depth says is right stays highlighted
@@ -283,12 +300,11 @@ def test_a_click_just_outside_the_true_edge_is_obeyed_and_keeps_the_part(capsule
     def iou(m):
         return (m & truth).sum() / (m | truth).sum()
 
-    # nothing gets worse (on this small band the spill beyond the click is not reliably taken away: one run
-    # of the full suite removed the click's vertex and added one below it, the same IoU)
-    assert iou(mask) >= iou(start)
+    assert iou(mask) > iou(start)  # the spill beyond the click goes too (three rings: 0.73 -> 0.82)
     spread = result.field.meta["clicks"]["spreads"][0]
     assert spread["wrong"] and spread["vertices"] > 1  # the click spread beyond its own vertex ...
-    assert spread["reach"] < 0.25  # ... as far as its depth allows (3 times it), not the full reach
+    # ... as far along as its depth allows, not the reach asked for (the band's depth is 3 rings, ~7%)
+    assert spread["reach"] == pytest.approx(SPREAD * spread["depth"]) and spread["reach"] < 0.5
 
 
 def test_successive_refinements_of_a_mesh_reuse_what_a_click_does_not_change(capsule, target_run):
