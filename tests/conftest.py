@@ -1,5 +1,6 @@
 """Shared test fixtures: small generated meshes and the optional shared data folder."""
 
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -15,6 +16,20 @@ def shared_data(*parts) -> Path:
     if not path.exists():
         pytest.skip(f"shared data not available: {path}")
     return path
+
+
+@pytest.fixture(autouse=True)
+def torch_threads_restored():
+    """Put torch's thread count back after each test.
+
+    A run sets the count process-wide from its config (``--threads 1``), and CPU results differ
+    between counts, so without this a fixture's fit would depend on which tests ran before it.
+    """
+    torch = sys.modules.get("torch")  # (not imported here: a test may check what it imports)
+    threads = torch.get_num_threads() if torch is not None else None
+    yield
+    if threads is not None and torch.get_num_threads() != threads:
+        torch.set_num_threads(threads)
 
 
 @pytest.fixture

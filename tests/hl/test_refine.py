@@ -277,7 +277,8 @@ def grown_run(capsule, tmp_path_factory):
 
 @contextlib.contextmanager
 def torch_threads_kept():
-    """Restore torch's process-wide thread count on leaving (a run sets it from its config)."""
+    """Restore torch's process-wide thread count on leaving (a run sets it from its config; the
+    conftest restores it after each test, not after a module's fixture)."""
     threads = torch.get_num_threads()
     try:
         yield
@@ -291,8 +292,7 @@ def test_a_click_just_outside_the_true_edge_is_obeyed_and_keeps_the_part(capsule
     assert np.all(start[truth]) and (start & ~truth).sum() >= 20  # the whole top and a band below it (1-3 rings)
     spill = np.flatnonzero(start & ~truth)
     click = int(spill[np.argmax(V[spill, 2])])  # the wrong vertex nearest the true edge (z = 0.78)
-    with torch_threads_kept():
-        result = hl.refine(grown_run, exclude=[click], guidance="none", progress=False, reach=0.5)
+    result = hl.refine(grown_run, exclude=[click], guidance="none", progress=False, reach=0.5)
     mask = result.mask
     assert not mask[click]
     assert mask[truth].mean() >= 0.98  # the part the click's depth says is right stays highlighted
