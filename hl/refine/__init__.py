@@ -19,6 +19,7 @@ ordinary run directory; the source run is only read. Modules:
 - :mod:`hl.refine.neighbourhood`: which vertices a click constrains, and how strongly;
 - :mod:`hl.refine.session`: what a click does not change, kept for the next refinement;
 - :mod:`hl.refine.constraint`: the click term, as a guidance wrapped around the run's;
+- :mod:`hl.refine.guard`: the best field checked, so a refinement is never worse than it fixes;
 - :mod:`hl.refine.snap`: the offsets that make what the clicks decide hold (a
   :class:`~hl.field_correction.SurfaceCorrection` of the field);
 - :mod:`hl.refine.refiner`: :func:`refine` itself and :class:`RefineConfig`;

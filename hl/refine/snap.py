@@ -7,8 +7,8 @@ After the optimisation, every vertex a click decides (``ClickTargets.decided``:
 the click itself, and where its spread has full weight no deeper than the
 click lies: the stretch the surface evidence puts on the click's side; and,
 where the refinement's guard kept the source network, the moves the optimised
-network made within the clicks' reach: ``_Guard.reached_moves`` in
-:mod:`hl.refine.refiner`) that the field still puts on the other side gets a
+network made within the clicks' reach: ``Guard.reached_moves`` in
+:mod:`hl.refine.guard`) that the field still puts on the other side gets a
 log-odds offset onto the click's side, as far past the threshold as it was
 short of it and at least :data:`MARGIN`. Where the evidence fades (deeper
 than the click, towards the end of its reach or an opposite click) the

@@ -6,7 +6,7 @@ import torch
 
 from hl.field import FieldMLP
 from hl.refine.neighbourhood import ClickTargets
-from hl.refine.refiner import _Guard
+from hl.refine.guard import Guard
 
 
 def constant_field(z: float) -> FieldMLP:
@@ -39,7 +39,7 @@ def test_flips_beyond_the_watched_vertices_are_counted_once_the_field_kept_is_ev
     V = points(far)
     source_p = np.full(len(V), 0.01)  # all out, and far from the threshold: nothing there is watched
     mlp = constant_field(-4.6)
-    guard = _Guard(mlp, V, source_p, one_click(len(V)), np.array([0]), np.array([True]), 0.5)
+    guard = Guard(mlp, V, source_p, one_click(len(V)), np.array([0]), np.array([True]), 0.5)
     assert guard.record()["watched_vertices"] == 1  # the clicked vertex only
     with torch.no_grad():  # the network now puts everything in: the click obeyed, and every far vertex flipped
         mlp.net[-1].bias.copy_(torch.tensor([0.0, 5.0]))
@@ -61,7 +61,7 @@ def test_vertices_near_the_threshold_and_near_the_clicks_are_watched():
     V = np.concatenate([points(20), [[0.05, 0.0, 0.0]]])  # vertex 21: close in space to the click
     source_p = np.full(len(V), 0.01)
     source_p[5] = 0.3  # log-odds -0.85: within the watch margin of the threshold
-    guard = _Guard(constant_field(-4.6), V, source_p, one_click(len(V)), np.array([0]), np.array([True]), 0.5)
+    guard = Guard(constant_field(-4.6), V, source_p, one_click(len(V)), np.array([0]), np.array([True]), 0.5)
     assert guard.watched.tolist() == [0, 5, 21]
 
 
@@ -73,7 +73,7 @@ def test_where_the_source_network_is_kept_its_moves_within_the_reach_are_kept_fo
     targets = ClickTargets(np.array([0, 31, 32]), np.ones(3, np.float32), np.array([1.0, 0.8, 0.4], np.float32),
                            hold, np.array([True, False, False]), np.array([True, False, False]))
     mlp = constant_field(-4.6)  # all out, far from the threshold: the 30 far vertices are not watched
-    guard = _Guard(mlp, V, np.full(n, 0.01), targets, np.array([0]), np.array([True]), 0.5)
+    guard = Guard(mlp, V, np.full(n, 0.01), targets, np.array([0]), np.array([True]), 0.5)
     assert not guard.reached_moves().any()  # nothing checked yet
     with torch.no_grad():  # everything in: the click and what it reaches obeyed, and the 30 far vertices flipped
         mlp.net[-1].bias.copy_(torch.tensor([0.0, 5.0]))
