@@ -14,6 +14,7 @@ import copy
 import math
 
 import numpy as np
+import torch
 
 from .constraint import at_risk
 
@@ -38,8 +39,9 @@ class Guard:
 
     The checks during the optimisation evaluate the field only where it can flip: the vertices
     the clicks reach, the held ones close in space to them (``risky``: within
-    :data:`~hl.refine.constraint.RISK_DISTANCE`, where a click drags the smooth field along) and those within ``WATCH_MARGIN`` of the threshold anywhere. That is
-    what keeps a check cheap on a big mesh. The field kept is then evaluated everywhere once
+    :data:`~hl.refine.constraint.RISK_DISTANCE`, where a click drags the smooth field along) and
+    those within :data:`WATCH_MARGIN` of the threshold anywhere. That is what keeps a check cheap on
+    a big mesh. The field kept is then evaluated everywhere once
     (:meth:`verify`, which the correction needs anyway); should flips outside the watched vertices
     make it score worse than the source, the source network is kept instead. Where the source
     network is kept, the network's moves within the clicks' reach go to the surface correction
@@ -49,9 +51,6 @@ class Guard:
     def __init__(self, mlp, V_unit: np.ndarray, source_p: np.ndarray, targets, clicks: np.ndarray,
                  labels: np.ndarray, threshold: float, offsets: np.ndarray | None = None,
                  risky: np.ndarray | None = None):
-        import torch
-
-
         device = next(mlp.parameters()).device
         V_unit = np.asarray(V_unit, np.float32)
         self.points = torch.as_tensor(V_unit, device=device)
