@@ -1,5 +1,6 @@
 """Shared test fixtures: small generated meshes and the optional shared data folder."""
 
+import contextlib
 import sys
 from pathlib import Path
 
@@ -18,18 +19,27 @@ def shared_data(*parts) -> Path:
     return path
 
 
-@pytest.fixture(autouse=True)
-def torch_threads_restored():
-    """Put torch's thread count back after each test.
+@contextlib.contextmanager
+def torch_threads_kept():
+    """Put torch's process-wide thread count back on leaving (if torch was imported on entering).
 
-    A run sets the count process-wide from its config (``--threads 1``), and CPU results differ
-    between counts, so without this a fixture's fit would depend on which tests ran before it.
+    A run sets the count from its config (``--threads 1``), and CPU results differ between counts,
+    so without this a fixture's fit would depend on which tests ran before it.
     """
     torch = sys.modules.get("torch")  # (not imported here: a test may check what it imports)
     threads = torch.get_num_threads() if torch is not None else None
-    yield
-    if threads is not None and torch.get_num_threads() != threads:
-        torch.set_num_threads(threads)
+    try:
+        yield
+    finally:
+        if threads is not None and torch.get_num_threads() != threads:
+            torch.set_num_threads(threads)
+
+
+@pytest.fixture(autouse=True)
+def torch_threads_restored():
+    """Every test leaves torch's thread count as it found it (module fixtures use :func:`torch_threads_kept`)."""
+    with torch_threads_kept():
+        yield
 
 
 @pytest.fixture

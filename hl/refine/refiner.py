@@ -379,7 +379,7 @@ def refine(source, include=(), exclude=(), *, include_points=None, exclude_point
         clicks = np.concatenate([clicks_in, clicks_out])
         labels = np.concatenate([np.ones(len(clicks_in), bool), np.zeros(len(clicks_out), bool)])
         guard = Guard(mlp, highlighter.V_unit, src.p, targets, clicks, labels, config.threshold, earlier_offsets,
-                       constraint.risky)
+                      constraint.risky)
         state = _optimise(highlighter, constraint, mlp, settings, src.p, callback, guard)
         z, scores = guard.verify(mlp)  # the field kept, everywhere (it may fall back to the source)
         record["clicks"]["guard"] = guard.record()
@@ -419,8 +419,8 @@ def _optimise(highlighter, constraint, mlp, settings: RefineConfig, p_source: np
     """Click-only iterations (more while the field scores worse than the best checked), then guided ones.
 
     Each phase runs in the shared loop (:func:`hl.loop.optimise`: progress, Ctrl-C). With a
-    :class:`~hl.refine.guard.Guard`, every :data:`CHECK_EVERY` iterations and at the end of each phase the field is
-    checked; when the click-only iterations end on a field that scores worse than the best one
+    :class:`~hl.refine.guard.Guard`, every :data:`CHECK_EVERY` iterations and at the end of each
+    phase the field is checked; when the click-only iterations end on a field that scores worse than the best one
     checked (obeying a click dragged it beyond the click's reach; the hold term pulls it back),
     :data:`EXTRA_CLICK_ITERATIONS` more follow, up to :data:`MAX_CLICK_FACTOR` times
     ``click_iterations`` and until the best is :data:`PATIENCE` iterations old; ``mlp`` ends as the

@@ -1,12 +1,10 @@
 """hl.refine / hl refine: clicks are obeyed, the source run is untouched, the new run is an ordinary run."""
 
-import contextlib
 import json
 from pathlib import Path
 
 import numpy as np
 import pytest
-import torch
 import trimesh
 
 import hl
@@ -17,6 +15,7 @@ from hl.refine.neighbourhood import SPREAD, click_targets
 from hl.refine.refiner import RefineConfig
 from hl.refine.session import clear_sessions
 from hl.refine.surface import surface_graph
+from tests.conftest import torch_threads_kept
 
 TINY = ["--clip", "hl-tiny:random", "--no-progress", "--device", "cpu", "--bank-size", "16"]
 
@@ -273,17 +272,6 @@ def grown_run(capsule, tmp_path_factory):
     with torch_threads_kept():
         hl.highlight((V, F), config=config, guidance=TargetGuidance(V[:, 2] > 0.63), run_dir=run_dir, progress=False)
     return run_dir
-
-
-@contextlib.contextmanager
-def torch_threads_kept():
-    """Restore torch's process-wide thread count on leaving (a run sets it from its config; the
-    conftest restores it after each test, not after a module's fixture)."""
-    threads = torch.get_num_threads()
-    try:
-        yield
-    finally:
-        torch.set_num_threads(threads)
 
 
 def test_a_click_just_outside_the_true_edge_is_obeyed_and_keeps_the_part(capsule, grown_run):
