@@ -1,6 +1,7 @@
 """hl.refine / hl refine: clicks are obeyed, the source run is untouched, the new run is an ordinary run."""
 
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -203,8 +204,11 @@ def test_hl_refine_warns_about_its_meshs_notes_once(tmp_path, capsys):
     capsys.readouterr()
     assert hl_main(["refine", str(source), "--include", "5", "--click-iterations", "5", "--no-progress",
                     "-o", str(tmp_path / "refined")]) == 0
-    warnings = [line for line in capsys.readouterr().err.splitlines() if "duplicate vertices" in line]
+    err = capsys.readouterr().err
+    warnings = [line for line in err.splitlines() if "duplicate vert" in line]
     assert len(warnings) == 1, warnings
+    summary = re.search(r"refine: 1 click reaches (\d+) (vertex|vertices);", err)  # one click, in English
+    assert summary and (summary[2] == "vertex") == (summary[1] == "1"), err
 
 
 def test_cli_on_a_target_guidance_run_says_it_refines_with_the_clicks_alone(capsule, target_run, tmp_path, capsys):

@@ -233,8 +233,8 @@ def test_mesh_api_raises_only_input_error():
 
 @pytest.mark.parametrize("name, note", [
     ("quads.obj", "triangulated 6 polygon faces"),
-    ("duplicates.obj", "1 duplicate vertices"),
-    ("nonmanifold.obj", "non-manifold edges"),
+    ("duplicates.obj", "1 duplicate vertex (kept"),
+    ("nonmanifold.obj", "1 non-manifold edge"),
     ("two_parts.obj", "2 connected components"),
 ])
 def test_warned_mesh_proceeds(inputs, out, capsys, name, note):
@@ -257,6 +257,15 @@ def test_notes_are_looked_for_only_when_asked(inputs):
     assert again.notes == [] and np.array_equal(again.V, mesh.V) and np.array_equal(again.F, mesh.F)
     with pytest.raises(hl.InputError, match="do not exist"):  # the checks themselves still run
         hl.validate_mesh(mesh.V, mesh.F + len(mesh.V), notes=False)
+
+
+@pytest.mark.parametrize("unused, note", [(1, "1 vertex used by no face"), (2, "2 vertices used by no face")])
+def test_notes_count_in_english(unused, note):
+    """One of a thing is singular, several plural."""
+    import hl
+
+    V = [[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1], [5, 5, 5], [6, 6, 6]][:4 + unused]  # the last ones unused
+    assert note in hl.validate_mesh(V, [[0, 1, 2], [0, 2, 3]]).notes
 
 
 def test_obj_vertex_order_is_the_file_order(inputs):
@@ -284,7 +293,7 @@ def test_highlight_proceeds_on_polygons_and_duplicates(inputs, tmp_path, capsys)
                            "-o", run_dir, "--overwrite", "--iterations", "1", "--primary-view", "0,0", *TINY],
                     capsys)
     assert code == 0, err
-    assert "duplicate vertices" in err
+    assert "1 duplicate vertex (kept" in err
     p = np.load(run_dir / "probabilities.npy")
     n_file = sum(ln.startswith("v ") for ln in (inputs / "duplicates.obj").read_text().splitlines())
     assert p.shape == (n_file,)
