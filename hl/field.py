@@ -30,6 +30,10 @@ META_FILE = "field.json"
 FORMAT_VERSION = 1
 #: The version written when the field carries a surface correction (older readers refuse it).
 CORRECTED_VERSION = 2
+#: ... and the prediction its clicks started from (older readers refuse it).
+CLICKED_VERSION = 3
+#: The safetensors key of that prediction (packed bits, one per vertex).
+CLICK_START_KEY = "clicks.start"
 
 
 class FieldMLP(nn.Module):
@@ -83,12 +87,18 @@ class HighlightField:
     correction : SurfaceCorrection or None
         Log-odds added on the surface (what a refinement's clicks asked for
         finer than the network can draw), or None.
+    click_start : (n,) bool or None
+        In a refined field: per vertex of its mesh, the prediction (p >= the
+        threshold) of the field the clicks started from, before the first
+        refinement (:mod:`hl.refine.neighbourhood` reads which clicks correct
+        that fit). None elsewhere.
     """
 
     mlp: FieldMLP
     normalizer: Normalizer
     meta: dict = dc_field(default_factory=dict)
     correction: SurfaceCorrection | None = None
+    click_start: np.ndarray | None = None
 
     @torch.no_grad()
     def query(self, points: np.ndarray, batch_size: int = 65536) -> np.ndarray:
@@ -135,14 +145,20 @@ class HighlightField:
 
     def save(self, folder: str | os.PathLike) -> Path:
         """Write ``field.safetensors`` and ``field.json`` into ``folder`` (created if needed)."""
-        record = {"format": "hl.field", "version": FORMAT_VERSION if self.correction is None else CORRECTED_VERSION,
+        version = CLICKED_VERSION if self.click_start is not None else \
+            FORMAT_VERSION if self.correction is None else CORRECTED_VERSION
+        record = {"format": "hl.field", "version": version,
                   "mlp": {"width": self.mlp.width, "depth": self.mlp.depth},
                   "normalizer": self.normalizer.to_json(), "meta": self.meta}
-        extra = None
+        extra = {}
         if self.correction is not None:
             record["correction"] = {"tolerance": self.correction.tolerance, "vertices": len(self.correction.V),
                                     "triangles": len(self.correction.F)}
-            extra = self.correction.tensors()
+            extra.update(self.correction.tensors())
+        if self.click_start is not None:
+            start = np.asarray(self.click_start, bool)
+            record["click_start"] = {"vertices": len(start)}
+            extra[CLICK_START_KEY] = torch.from_numpy(np.packbits(start))
         return write_field_files(folder, self.mlp, record, WEIGHTS_FILE, META_FILE, extra)
 
     @classmethod
@@ -158,14 +174,23 @@ class HighlightField:
         if record.get("format") != "hl.field" or not (1 <= width <= 8192 and 0 <= depth <= 64):
             raise InputError(f"{meta_path}: not an hl field description")
         mlp = FieldMLP(width, depth)
-        state = load_field_weights(mlp, weights_path, "field", others=CORRECTION_PREFIX)
-        correction = None
+        state = load_field_weights(mlp, weights_path, "field", others=(CORRECTION_PREFIX, CLICK_START_KEY))
+        correction = click_start = None
         if "correction" in record or any(key.startswith(CORRECTION_PREFIX) for key in state):
             try:
                 correction = SurfaceCorrection.from_tensors(state, float(record["correction"]["tolerance"]))
             except (KeyError, TypeError, ValueError) as exc:
                 raise InputError(f"{meta_path}: invalid field correction ({exc})") from None
-        return cls(mlp.to(device).eval(), normalizer, meta, correction)
+        if "click_start" in record or CLICK_START_KEY in state:
+            try:
+                n = int(record["click_start"]["vertices"])
+                bits = state[CLICK_START_KEY].numpy()
+                if bits.dtype != np.uint8 or bits.shape != ((n + 7) // 8,):
+                    raise ValueError(f"{bits.shape} {bits.dtype} bits for {n} vertices")
+                click_start = np.unpackbits(bits, count=n).astype(bool)
+            except (KeyError, TypeError, ValueError) as exc:
+                raise InputError(f"{meta_path}: invalid clicks' start ({exc})") from None
+        return cls(mlp.to(device).eval(), normalizer, meta, correction, click_start)
 
 
 # -- the two files of a saved field (shared with hl.stylize's StyleField) ---------------------------
@@ -220,10 +245,12 @@ def read_field_record(folder: str | os.PathLike, weights_file: str, meta_file: s
     return record, meta_path, weights_path
 
 
-def load_field_weights(mlp: torch.nn.Module, weights_path: Path, what: str, others: str | None = None) -> dict:
+def load_field_weights(mlp: torch.nn.Module, weights_path: Path, what: str,
+                       others: str | tuple[str, ...] | None = None) -> dict:
     """Load safetensors weights into ``mlp``; returns the file's tensors. Refuses a file that does not fit.
 
-    Tensors whose keys start with ``others`` are not the network's: they are returned, not loaded.
+    Tensors whose keys start with ``others`` (a prefix or a tuple of them) are not the network's: they are
+    returned, not loaded.
     """
     from safetensors import SafetensorError
     from safetensors.torch import load_file

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import os
 import shutil
-from dataclasses import dataclass
+from dataclasses import dataclass, replace as dc_replace
 from pathlib import Path
 
 import numpy as np
@@ -152,6 +152,8 @@ def save_sidecars(path: str | os.PathLike, p: np.ndarray, field=None) -> list[Pa
         if field_path.exists():
             shutil.rmtree(field_path)
         return [p_path]
+    if field.click_start is not None and len(field.click_start) != len(p):  # of the mesh its clicks were made on
+        field = dc_replace(field, click_start=None)
     tmp = field_path.with_name(field_path.name + ".tmp")
     shutil.rmtree(tmp, ignore_errors=True)
     field.save(tmp)

@@ -55,6 +55,43 @@ def test_field_load_rejects_bad_files(tmp_path):
         HighlightField.load(tmp_path)
 
 
+def test_the_clicks_start_is_saved_with_the_field_and_a_damaged_one_refused(tmp_path):
+    start = np.random.default_rng(2).random(203) > 0.6  # not a multiple of 8: the packed bits' tail
+    field = HighlightField(FieldMLP(8, 1), Normalizer((0.0, 0.0, 0.0), 1.0), click_start=start)
+    field.save(tmp_path / "f")
+    loaded = HighlightField.load(tmp_path / "f")
+    assert loaded.click_start.dtype == bool and np.array_equal(loaded.click_start, start)
+    assert json.loads((tmp_path / "f" / "field.json").read_text())["version"] == 3
+    assert HighlightField.load(tmp_path / "f").correction is None
+    plain = HighlightField(FieldMLP(8, 1), Normalizer((0.0, 0.0, 0.0), 1.0))
+    plain.save(tmp_path / "g")
+    assert HighlightField.load(tmp_path / "g").click_start is None
+    record = json.loads((tmp_path / "f" / "field.json").read_text())
+    record["click_start"]["vertices"] = 300  # more vertices than the bits hold
+    (tmp_path / "f" / "field.json").write_text(json.dumps(record))
+    with pytest.raises(InputError, match="invalid clicks' start"):
+        HighlightField.load(tmp_path / "f")
+
+
+def test_an_output_of_another_meshing_drops_the_clicks_start(tmp_path):
+    """The start is per vertex of the mesh the clicks were made on: an edit's field sidecar keeps it only there."""
+    import trimesh
+
+    from hl.highlighted_mesh import HighlightedMesh
+
+    ball = trimesh.creation.icosphere(subdivisions=1)
+    V, F = np.asarray(ball.vertices), np.asarray(ball.faces, np.int64)
+    start = V[:, 2] > 0
+    field = HighlightField(FieldMLP(8, 1), Normalizer.fit(V, "z"), click_start=start)
+    HighlightedMesh(V, F, np.full(len(V), 0.5, np.float32), field).save(tmp_path / "same.ply")
+    assert np.array_equal(HighlightField.load(tmp_path / "same.field").click_start, start)
+    finer = ball.subdivide()
+    HighlightedMesh(np.asarray(finer.vertices), np.asarray(finer.faces, np.int64),
+                    np.full(len(finer.vertices), 0.5, np.float32), field).save(tmp_path / "finer.ply")
+    assert HighlightField.load(tmp_path / "finer.field").click_start is None
+    assert field.click_start is start  # the field in memory is left as it was
+
+
 def test_config_round_trip_and_validation():
     config = preset("paper", object="dog", region="hat")
     config.views.primary_view = (0.5, 0.1)
