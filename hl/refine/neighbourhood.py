@@ -29,6 +29,18 @@ agrees with it), and only as far as three pieces of evidence allow:
   vertices, one each side of a true edge, still each spread away from the
   other (a ratio of the two distances would give both nothing).
 
+**Swapped sides.** Two opposite clicks within ``PARTNER`` mean edges of each
+other, both next to the boundary of the fit the clicks started from (no
+deeper in it than ``MIN_DEPTH``) and both correcting that fit, say that the
+fit drew its boundary there but had the two sides swapped: what lies on
+each click's wrong side is wrong beyond the click's depth. Each of the two
+then spreads to the full ``reach`` without the depth limit, also once it is
+obeyed (from its vertex, through its own side, into the wrong side beyond),
+and decides no more than before (the network carries the rest, under the
+guard's watch). One click of the pair correcting an earlier click instead of
+the fit (a boundary an "out" click pushed a ring too far, put back by an "in"
+click beside it) is not this: there the fit's boundary lay elsewhere.
+
 The field is then pulled towards the click's label on these vertices, with
 their weights, and held where it was everywhere else (``hold``): what the
 click does not reach, it does not change.
@@ -57,6 +69,8 @@ DEPTH_SLACK = 1.25
 BISECTOR = 0.5
 #: Along the surface the weight is 1 up to 1 - 1/FLAT of the click's reach, then falls linearly to 0.
 FLAT = 2.0
+#: Two opposite clicks this many mean edges apart or closer can be a pair on swapped sides.
+PARTNER = 3.0
 
 
 @dataclass
@@ -82,7 +96,8 @@ class ClickTargets:
         click next to the boundary counts as).
     spreads : list of dict
         Per click: ``vertex``, ``label`` ("in"/"out"), ``wrong`` (whether the prediction disagreed),
-        ``depth`` and ``reach`` (shares of the diagonal), ``vertices`` (how many it spread to).
+        ``swapped`` (one of a pair on swapped sides), ``depth`` and ``reach`` (shares of the diagonal),
+        ``vertices`` (how many it spread to).
     """
 
     vertices: np.ndarray
@@ -103,8 +118,36 @@ def _distances(graph, sources: np.ndarray, limit: float) -> np.ndarray:
     return dijkstra(graph, directed=False, indices=np.flatnonzero(sources), min_only=True, limit=limit)
 
 
+def swapped_pairs(surface: SurfaceGraph, clicks: np.ndarray, labels: np.ndarray, start: np.ndarray) -> np.ndarray:
+    """(k,) bool: which clicks are one of a pair on swapped sides of the start fit's boundary (module text).
+
+    Parameters
+    ----------
+    surface : SurfaceGraph
+    clicks : (k,) int64
+        Clicked vertex ids.
+    labels : (k,) bool
+        True for "in".
+    start : (n,) bool
+        The prediction of the fit the clicks started from.
+    """
+    floor = MIN_DEPTH * surface.diagonal
+    inside = _distances(surface.lengths, start, floor)[clicks]  # an "in" click's depth in the start's outside
+    outside = _distances(surface.lengths, ~start, floor)[clicks]
+    candidates = (start[clicks] != labels) & np.isfinite(np.where(labels, inside, outside))
+    paired = np.zeros(len(clicks), bool)
+    for label in (True, False):
+        mine, theirs = candidates & (labels == label), candidates & (labels != label)
+        if mine.any() and theirs.any():
+            sources = np.zeros(surface.n, bool)
+            sources[clicks[theirs]] = True
+            near = _distances(surface.lengths, sources, PARTNER * float(surface.length.mean()))
+            paired[mine] = np.isfinite(near[clicks[mine]])
+    return paired
+
+
 def click_targets(surface: SurfaceGraph, include: np.ndarray, exclude: np.ndarray, mask: np.ndarray,
-                  reach: float) -> ClickTargets:
+                  reach: float, start: np.ndarray | None = None) -> ClickTargets:
     """Constrained vertices, their labels and weights for some clicks on a prediction.
 
     Parameters
@@ -118,6 +161,9 @@ def click_targets(surface: SurfaceGraph, include: np.ndarray, exclude: np.ndarra
     reach : float
         The farthest a click spreads, as a share of the bounding-box diagonal; 0 constrains the
         clicked vertices only.
+    start : (n,) bool, optional
+        The prediction of the fit the clicks started from (before the first refinement), for the
+        pairs on swapped sides; None reads no pairs.
 
     Returns
     -------
@@ -135,27 +181,33 @@ def click_targets(surface: SurfaceGraph, include: np.ndarray, exclude: np.ndarra
     limit = reach * surface.diagonal
     spreads = []
     wrong = mask[clicks] != labels
-    if limit > 0 and wrong.any():
+    swapped = swapped_pairs(surface, clicks, labels, start) if start is not None and limit > 0 \
+        else np.zeros(len(clicks), bool)
+    if limit > 0 and (wrong.any() or swapped.any()):
         slack = DEPTH_SLACK * limit
         depth_of = {True: _distances(surface.lengths, mask, slack),  # in "in"-clicks' regions: from the highlight
                     False: _distances(surface.lengths, ~mask, slack)}
         opposite_distance = {}
-    for c, label, is_wrong in zip(clicks.tolist(), labels.tolist(), wrong.tolist()):
-        record = {"vertex": c, "label": "in" if label else "out", "wrong": is_wrong, "depth": 0.0, "reach": 0.0,
-                  "vertices": 1}
+    for c, label, is_wrong, is_swapped in zip(clicks.tolist(), labels.tolist(), wrong.tolist(), swapped.tolist()):
+        record = {"vertex": c, "label": "in" if label else "out", "wrong": is_wrong, "swapped": is_swapped,
+                  "depth": 0.0, "reach": 0.0, "vertices": 1}
         spreads.append(record)
-        if limit <= 0 or not is_wrong:
+        if limit <= 0 or not (is_wrong or is_swapped):
             continue
         region = np.flatnonzero(mask != label)  # the wrong-side region, as the prediction has it
         depth_all = depth_of[label]
         bounded = bool(np.isfinite(depth_all[c]))  # else no boundary within reach: depth says nothing
         depth = float(np.clip(depth_all[c], MIN_DEPTH * surface.diagonal, limit)) if bounded else limit
-        radius = min(limit, SPREAD * depth)
-        local = np.searchsorted(region, c)
+        radius = limit if is_swapped else min(limit, SPREAD * depth)
         along = np.full(n, np.inf)
-        along[region] = dijkstra(surface.costs[region][:, region], directed=False, indices=local, limit=radius)
+        if is_swapped:  # from the click (obeyed, perhaps, behind its own strip) into the wrong side
+            along[region] = dijkstra(surface.costs, directed=False, indices=c, limit=radius)[region]
+            along[c] = 0.0
+        else:
+            local = np.searchsorted(region, c)
+            along[region] = dijkstra(surface.costs[region][:, region], directed=False, indices=local, limit=radius)
         w = np.clip(FLAT * (1.0 - along / radius), 0.0, 1.0)
-        if bounded:
+        if bounded and not is_swapped:
             w *= np.clip((DEPTH_SLACK - depth_all / depth) / (DEPTH_SLACK - 1.0), 0.0, 1.0)
         others = labels != label
         if others.any():  # leave to an opposite click what is nearer to it

@@ -202,6 +202,18 @@ def _earlier_clicks(field, n_vertices: int) -> dict | None:
             for key in ("include", "exclude")}
 
 
+def _click_start(src: Source, earlier: dict | None, threshold: float) -> np.ndarray | None:
+    """(n,) bool: the prediction of the fit the clicks started from; None where a refined source does not say.
+
+    The source's own prediction when this refinement's clicks are the first (or the earlier ones are not
+    kept); else what the source field recorded (a field refined by an older version records none).
+    """
+    if not earlier:
+        return src.p >= threshold
+    start = src.field.click_start
+    return start if start is not None and len(start) == len(src.p) else None
+
+
 def _choose_guidance(guidance, src: Source, guided: bool = True):
     """(guidance for the guided iterations, or None for the run's CLIP; a label for the records).
 
@@ -357,7 +369,8 @@ def refine(source, include=(), exclude=(), *, include_points=None, exclude_point
                              f"(different up axis or geometry); it cannot be continued")
         surface = kept.surface
         clock.lap("prepare")
-        targets = click_targets(surface, clicks_in, clicks_out, src.p >= config.threshold, settings.reach)
+        start = _click_start(src, earlier, config.threshold)
+        targets = click_targets(surface, clicks_in, clicks_out, src.p >= config.threshold, settings.reach, start)
         mlp = copy.deepcopy(src.field.mlp).to(highlighter.device).train()
         earlier_offsets = src.field.correction.query(highlighter.V_unit) if src.field.correction is not None \
             else np.zeros(n, np.float32)  # what earlier refinements corrected on the surface, kept as it is
@@ -394,6 +407,7 @@ def refine(source, include=(), exclude=(), *, include_points=None, exclude_point
         correction = SurfaceCorrection.from_vertex_offsets(highlighter.V_unit, src.mesh.F, earlier_offsets + added)
         result = highlighter._result(mlp, state, correction, scores)
         result.field.meta.update(record)
+        result.field.click_start = start
         if clip_lineage:  # what a later refinement with guided iterations rebuilds
             result.field.meta.update(guidance="clip", clip=config.clip)
         clock.lap("optimise")

@@ -160,6 +160,23 @@ def test_refining_a_refined_result_keeps_the_earlier_clicks(capsule, target_run)
     assert exclude[0] not in flipped.field.meta["clicks"]["exclude"]
 
 
+def test_a_refinement_records_the_fit_its_clicks_started_from(capsule, target_run, tmp_path):
+    """The first refinement's source prediction, saved with the field and carried by later refinements."""
+    V, _, _ = capsule
+    include, exclude = clicks_for(V)
+    start = hl.load_run(target_run).p >= 0.5
+    first = hl.refine(target_run, include[:1], exclude[:1], guidance="none", progress=False, run_dir=tmp_path / "r1")
+    assert not np.array_equal(first.mask, start)  # the clicks changed the prediction
+    assert np.array_equal(first.field.click_start, start)
+    assert np.array_equal(hl.load_run(tmp_path / "r1").field.click_start, start)  # saved with the run
+    second = hl.refine(tmp_path / "r1", include[1:], exclude[1:], guidance="none", progress=False)
+    assert np.array_equal(second.field.click_start, start)  # the fit the clicks started from, not the last one
+    afresh = hl.refine(tmp_path / "r1", include[1:], guidance="none", progress=False, keep_clicks=False)
+    assert np.array_equal(afresh.field.click_start, first.mask)  # earlier clicks dropped: a new start
+    spreads = second.field.meta["clicks"]["spreads"]
+    assert len(spreads) == 4 and all(isinstance(s["swapped"], bool) for s in spreads)
+
+
 def test_hl_refine_cli_with_the_tiny_random_clip(tmp_path, capsys):
     mesh = tmp_path / "ball.obj"
     trimesh.creation.icosphere(subdivisions=3).export(mesh)

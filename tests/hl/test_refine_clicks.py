@@ -149,16 +149,14 @@ def folded_sheet(fold: bool):
 
 
 def test_creases_stop_a_spread():
+    beyond = {}
     for fold in (False, True):
         V, F, x = folded_sheet(fold)
         near_fold = int(np.argmin(np.abs(x + 0.2) + np.abs(V[:, 1])))  # on the floor, 0.2 from the fold
         weight, _, _ = spread_of(V, F, np.ones(len(V), bool), exclude=[near_fold])
-        beyond = weight[x > 0.1].max()
-        if fold:
-            assert beyond < 0.5 * flat_beyond  # the concave fold holds most of the spread back
-        else:
-            flat_beyond = beyond
-            assert flat_beyond > 0.5
+        beyond[fold] = weight[x > 0.1].max()
+    assert beyond[False] > 0.5
+    assert beyond[True] < 0.5 * beyond[False]  # the concave fold holds most of the spread back
 
 
 def test_reach_zero_constrains_the_clicks_only():
@@ -230,3 +228,36 @@ def test_a_click_decides_only_what_lies_no_deeper_than_itself():
     weight, _, targets = spread_of(V, F, mask, exclude=[int(np.argmin(np.abs(V[:, 0] - 0.5) + np.abs(V[:, 1])))])
     assert targets.spreads[0]["depth"] > MIN_DEPTH
     np.testing.assert_array_equal(targets.decided, targets.weights == 1)
+
+
+def test_two_opposite_clicks_beside_the_start_fits_boundary_that_both_correct_it_read_as_swapped_sides():
+    """The fit drew the boundary right but had its sides swapped: each click of the pair spreads beyond its depth."""
+    V, F = flat_sheet()  # 1/60 between vertices
+    start = V[:, 0] > 0.0  # the fit: the right half; the truth: the left half
+    graph = surface_graph(V, F)
+    at = lambda x, y=0.0: int(np.argmin(np.abs(V[:, 0] - x) + np.abs(V[:, 1] - y)))  # noqa: E731
+    inside, outside, far_left = at(-1 / 60), at(1 / 60), at(-0.3)  # "in" left of the edge, "out" right of it
+
+    def spread(mask, include, exclude, start):
+        targets = click_targets(graph, np.array(include), np.array(exclude), mask, 0.25, start)
+        weight, label = np.zeros(len(V)), np.full(len(V), -1.0)
+        weight[targets.vertices], label[targets.vertices] = targets.weights, targets.targets
+        return weight, label, {s["vertex"]: s["swapped"] for s in targets.spreads}
+
+    weight, label, swapped = spread(start, [inside], [outside], start)
+    assert swapped == {inside: True, outside: True}
+    assert weight[far_left] > 0 and label[far_left] == 1  # 0.3 deep in the left half: far beyond the depth limit
+    right = weight[(V[:, 0] > 0.2) & (label == 0)]
+    assert right.size > 0  # and the "out" click as far into the right half
+    # without the start fit, or one click alone: no pair, the depth limit holds
+    for args in (([inside], [outside], None), ([inside], [], start)):
+        weight, _, swapped = spread(start, *args)
+        assert not any(swapped.values()) and weight[far_left] == 0
+    # an "in" click already obeyed (an earlier refinement put it in, with a strip) still spreads, through its strip
+    after = V[:, 0] > -4 / 60
+    weight, label, swapped = spread(after, [inside], [outside], start)
+    assert swapped[inside] and weight[far_left] > 0 and label[far_left] == 1
+    # an "out" click putting back what an earlier "in" click carried too far corrects that click, not the fit: no pair
+    carried = V[:, 0] > -3 / 60
+    weight, _, swapped = spread(carried, [at(-4 / 60)], [at(-2 / 60)], start)
+    assert swapped == {at(-4 / 60): False, at(-2 / 60): False} and weight[far_left] == 0
