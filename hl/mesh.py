@@ -285,7 +285,7 @@ def load_mesh(path: str | os.PathLike, report: bool = True) -> Mesh:
         raise InputError(f"{path}: file holds {what}; hl needs a triangle mesh")
     mesh = validate_mesh(V, F, source=path)
     if n_polygons:
-        mesh.notes.insert(0, f"triangulated {_count(n_polygons, 'polygon face')} (now {mesh.n_faces} triangles)")
+        mesh.notes.insert(0, f"triangulated {counted(n_polygons, 'polygon face')} (now {mesh.n_faces} triangles)")
     if report:
         for note in mesh.notes:
             log.warning("%s: %s", path, note)
@@ -406,7 +406,7 @@ def validate_mesh(V, F, source: str | os.PathLike | None = None, notes: bool = T
     return mesh
 
 
-def _count(n: int, one: str, many: str | None = None) -> str:
+def counted(n: int, one: str, many: str | None = None) -> str:
     """'1 vertex', '2 vertices': a count with its noun in the right number (``many`` defaults to ``one`` + s)."""
     return f"{n} {one if n == 1 else many or one + 's'}"
 
@@ -419,16 +419,16 @@ def _topology_notes(V: np.ndarray, F: np.ndarray, nondegenerate: np.ndarray) -> 
     notes = []
     n_degenerate = int(np.count_nonzero(~nondegenerate))
     if n_degenerate:
-        notes.append(_count(n_degenerate, "degenerate (zero-area) face"))
+        notes.append(counted(n_degenerate, "degenerate (zero-area) face"))
     _, first, counts = np.unique(np.round(V, 12), axis=0, return_index=True, return_counts=True)
     n_dup = int(np.sum(counts - 1))
     if n_dup:
-        notes.append(_count(n_dup, "duplicate vertex", "duplicate vertices") + " (kept, vertex order unchanged)")
+        notes.append(counted(n_dup, "duplicate vertex", "duplicate vertices") + " (kept, vertex order unchanged)")
     edges = np.sort(F[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
     _, edge_counts = np.unique(edges[:, 0] * len(V) + edges[:, 1], return_counts=True)  # 1-D keys: 30x faster
     n_nonmanifold = int(np.count_nonzero(edge_counts > 2))
     if n_nonmanifold:
-        notes.append(_count(n_nonmanifold, "non-manifold edge"))
+        notes.append(counted(n_nonmanifold, "non-manifold edge"))
     used = np.unique(F)
     n = len(V)
     graph = coo_matrix((np.ones(len(edges)), (edges[:, 0], edges[:, 1])), shape=(n, n))
@@ -437,5 +437,5 @@ def _topology_notes(V: np.ndarray, F: np.ndarray, nondegenerate: np.ndarray) -> 
     if n_comp > 1:
         notes.append(f"{n_comp} connected components")
     if len(used) < n:
-        notes.append(_count(n - len(used), "vertex", "vertices") + " used by no face")
+        notes.append(counted(n - len(used), "vertex", "vertices") + " used by no face")
     return notes

@@ -524,8 +524,10 @@ class _Clock:
     def summary(self, clicks: int, reached: int, click_only: int, guided: int) -> str:
         s = self.seconds
         guided = f" and {guided} guided ({s.get('guided', 0):.2f} s)" if guided else ""
-        reach = f"{clicks} clicks reach" if clicks != 1 else "1 click reaches"
-        return (f"refine: {reach} {reached} vert{'ices' if reached != 1 else 'ex'}; "
+        from ..mesh import counted
+
+        return (f"refine: {counted(clicks, 'click')} reach{'es' if clicks == 1 else ''} "
+                f"{counted(reached, 'vertex', 'vertices')}; "
                 f"{click_only} click-only iterations ({s.get('click-only', 0):.2f} s){guided}; "
                 f"{self._now() - self.start:.2f} s in all (prepared in {s.get('prepare', 0):.2f} s)")
 

@@ -62,7 +62,7 @@ def test_the_clicks_start_is_saved_with_the_field_and_a_damaged_one_refused(tmp_
     loaded = HighlightField.load(tmp_path / "f")
     assert loaded.click_start.dtype == bool and np.array_equal(loaded.click_start, start)
     assert json.loads((tmp_path / "f" / "field.json").read_text())["version"] == 3
-    assert HighlightField.load(tmp_path / "f").correction is None
+    assert loaded.correction is None
     plain = HighlightField(FieldMLP(8, 1), Normalizer((0.0, 0.0, 0.0), 1.0))
     plain.save(tmp_path / "g")
     assert HighlightField.load(tmp_path / "g").click_start is None
