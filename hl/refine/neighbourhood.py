@@ -13,7 +13,13 @@ agrees with it), and only as far as three pieces of evidence allow:
   true edge sits at the full depth of the spill, and what lies deeper is the
   true part). The weight is 1 up to the click's depth and falls to 0 at
   ``DEPTH_SLACK`` times it; a click next to the boundary counts as
-  ``MIN_DEPTH`` deep, so it still moves the boundary past itself.
+  ``MIN_DEPTH`` deep, so it still moves the boundary past itself. An
+  opposite click nearer than the prediction's boundary is the nearer
+  boundary: the true edge runs between the two clicks. So a click beside an
+  opposite one, deep in what that one's spread claimed past the true edge,
+  counts as next to the boundary, and its spread stays a band along the
+  prediction's boundary instead of a half of the over-claim cut at the
+  bisector, which follows the true edge only near the two clicks.
 - **distance along the surface** from the click, in crease-grown costs
   (:mod:`hl.refine.surface`: concave folds cost many times their length),
   so the spread stops at creases and never jumps a gap between two surfaces
@@ -197,7 +203,14 @@ def click_targets(surface: SurfaceGraph, include: np.ndarray, exclude: np.ndarra
         region = np.flatnonzero(mask != label)  # the wrong-side region, as the prediction has it
         depth_all = depth_of[label]
         bounded = bool(np.isfinite(depth_all[c]))  # else no boundary within reach: depth says nothing
-        depth = float(np.clip(depth_all[c], MIN_DEPTH * surface.diagonal, limit)) if bounded else limit
+        others = labels != label
+        if others.any() and label not in opposite_distance:
+            sources = np.zeros(n, bool)
+            sources[clicks[others]] = True
+            opposite_distance[label] = _distances(surface.costs, sources, 2 * limit)
+        opposite = opposite_distance[label] if others.any() else None
+        nearest = min(depth_all[c], opposite[c]) if opposite is not None else depth_all[c]  # an opposite click bounds it too
+        depth = float(np.clip(nearest, MIN_DEPTH * surface.diagonal, limit)) if bounded else limit
         radius = limit if is_swapped else min(limit, SPREAD * depth)
         along = np.full(n, np.inf)
         if is_swapped:  # from the click (obeyed, perhaps, behind its own strip) into the wrong side
@@ -209,13 +222,7 @@ def click_targets(surface: SurfaceGraph, include: np.ndarray, exclude: np.ndarra
         w = np.clip(FLAT * (1.0 - along / radius), 0.0, 1.0)
         if bounded and not is_swapped:
             w *= np.clip((DEPTH_SLACK - depth_all / depth) / (DEPTH_SLACK - 1.0), 0.0, 1.0)
-        others = labels != label
-        if others.any():  # leave to an opposite click what is nearer to it
-            if label not in opposite_distance:
-                sources = np.zeros(n, bool)
-                sources[clicks[others]] = True
-                opposite_distance[label] = _distances(surface.costs, sources, 2 * limit)
-            opposite = opposite_distance[label]
+        if opposite is not None:  # leave to an opposite click what is nearer to it
             separation = max(float(min(opposite[c], 2 * limit)), 1e-30)
             with np.errstate(invalid="ignore"):  # inf - inf where neither reaches: weight 0 there anyway
                 nearer = opposite - along
