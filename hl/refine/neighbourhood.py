@@ -14,8 +14,9 @@ agrees with it), and only as far as three pieces of evidence allow:
   true part). The weight is 1 up to the click's depth and falls to 0 at
   ``DEPTH_SLACK`` times it; a click next to the boundary counts as
   ``MIN_DEPTH`` deep, so it still moves the boundary past itself. An
-  opposite click nearer than the prediction's boundary is the nearer
-  boundary: the true edge runs between the two clicks. So a click beside an
+  opposite click nearer than the prediction's boundary (or than the reach,
+  where no boundary lies within it) is the nearer boundary: the true edge
+  runs between the two clicks. So a click beside an
   opposite one, deep in what that one's spread claimed past the true edge,
   counts as next to the boundary, and its spread stays a band along the
   prediction's boundary instead of a half of the over-claim cut at the
@@ -124,6 +125,16 @@ def _distances(graph, sources: np.ndarray, limit: float) -> np.ndarray:
     return dijkstra(graph, directed=False, indices=np.flatnonzero(sources), min_only=True, limit=limit)
 
 
+def _reaches(weight: np.ndarray) -> np.ndarray:
+    """(n,) bool: where a click's weight lets go of the hold, whose float32 ``1 - weight`` is below 1.
+
+    Float dust (a weight of 1e-15 where a vertex lies at the very end of the reach) holds fully, so
+    it is not reached either: the guard counts a flip there as collateral, and the surface
+    correction, which moves only what the clicks reach, leaves it alone.
+    """
+    return (1.0 - weight).astype(np.float32) < 1.0
+
+
 def swapped_pairs(surface: SurfaceGraph, clicks: np.ndarray, labels: np.ndarray, start: np.ndarray) -> np.ndarray:
     """(k,) bool: which clicks are one of a pair on swapped sides of the start fit's boundary (module text).
 
@@ -210,7 +221,7 @@ def click_targets(surface: SurfaceGraph, include: np.ndarray, exclude: np.ndarra
             opposite_distance[label] = _distances(surface.costs, sources, 2 * limit)
         opposite = opposite_distance[label] if others.any() else None
         nearest = min(depth_all[c], opposite[c]) if opposite is not None else depth_all[c]  # an opposite click bounds it too
-        depth = float(np.clip(nearest, MIN_DEPTH * surface.diagonal, limit)) if bounded else limit
+        depth = float(np.clip(nearest, MIN_DEPTH * surface.diagonal, limit)) if np.isfinite(nearest) else limit
         radius = limit if is_swapped else min(limit, SPREAD * depth)
         along = np.full(n, np.inf)
         if is_swapped:  # from the click (obeyed, perhaps, behind its own strip) into the wrong side
@@ -234,9 +245,9 @@ def click_targets(surface: SurfaceGraph, include: np.ndarray, exclude: np.ndarra
             sure &= depth_all <= depth_all[c]
         better = w > weight
         weight[better], target[better], decided[better] = w[better], label, sure[better]
-        record.update(depth=depth / surface.diagonal, reach=radius / surface.diagonal, vertices=int((w > 0).sum()))
+        record.update(depth=depth / surface.diagonal, reach=radius / surface.diagonal, vertices=int(_reaches(w).sum()))
     weight[clicks], target[clicks], decided[clicks] = 1.0, labels, True  # a click holds its own vertex
-    vertices = np.flatnonzero(weight > 0)
+    vertices = np.flatnonzero(_reaches(weight))
     clicked = np.zeros(n, bool)
     clicked[clicks] = True
     hold = (1.0 - weight).astype(np.float32)

@@ -60,6 +60,9 @@ def spread_of(V, F, mask, include=(), exclude=(), reach=0.25):
                             np.asarray(mask, bool), reach)
     weight, label = np.zeros(len(V)), np.full(len(V), -1.0)
     weight[targets.vertices], label[targets.vertices] = targets.weights, targets.targets
+    reached = np.zeros(len(V), bool)
+    reached[targets.vertices] = True
+    assert np.all(targets.hold[reached] < 1) and np.all(targets.hold[~reached] == 1)  # reached: where the hold lets go
     return weight, label, targets
 
 
@@ -277,3 +280,15 @@ def test_a_click_beside_an_opposite_one_counts_as_next_to_the_boundary_however_d
     assert out["wrong"] and out["depth"] == pytest.approx(MIN_DEPTH)
     assert sorted(np.flatnonzero(weight > 0).tolist()) == sorted([top, beside])  # the prediction's boundary is far
     assert label[top] == 1 and label[beside] == 0
+
+
+def test_with_no_boundary_within_reach_an_opposite_click_beside_it_still_bounds_a_clicks_depth():
+    V, F = two_spheres(subdivisions=4)
+    mask = np.zeros(len(V), bool)  # an empty fit: an "in" click finds no boundary within reach
+    beside = int(F[0][1])
+    alone, _, targets = spread_of(V, F, mask, include=[F[0][0]])
+    assert targets.spreads[0]["depth"] == pytest.approx(0.25) and targets.spreads[0]["reach"] == pytest.approx(0.25)
+    weight, _, targets = spread_of(V, F, mask, include=[F[0][0]], exclude=[beside])
+    spread = next(s for s in targets.spreads if s["label"] == "in")
+    assert spread["depth"] == pytest.approx(MIN_DEPTH) and spread["reach"] == pytest.approx(SPREAD * MIN_DEPTH)
+    assert 1 < (weight > 0).sum() < (alone > 0).sum() / 10
