@@ -16,11 +16,11 @@ agrees with it), and only as far as three pieces of evidence allow:
   ``MIN_DEPTH`` deep, so it still moves the boundary past itself. An
   opposite click nearer than the prediction's boundary (or than the reach,
   where no boundary lies within it) is the nearer boundary: the true edge
-  runs between the two clicks. So a click beside an
-  opposite one, deep in what that one's spread claimed past the true edge,
-  counts as next to the boundary, and its spread stays a band along the
-  prediction's boundary instead of a half of the over-claim cut at the
-  bisector, which follows the true edge only near the two clicks.
+  runs between the two clicks. So a click beside an opposite one, deep in
+  what that one's spread claimed past the true edge, counts as next to the
+  boundary, and its spread stays a band along the prediction's boundary
+  instead of the half of the over-claim on its side of the bisector, which
+  follows the true edge only near the two clicks.
 - **distance along the surface** from the click, in crease-grown costs
   (:mod:`hl.refine.surface`: concave folds cost many times their length),
   so the spread stops at creases and never jumps a gap between two surfaces

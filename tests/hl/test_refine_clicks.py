@@ -267,12 +267,13 @@ def test_two_opposite_clicks_beside_the_start_fits_boundary_that_both_correct_it
 
 
 def test_a_click_beside_an_opposite_one_counts_as_next_to_the_boundary_however_deep_it_lies():
-    """An "in" click whose spread claimed past the true edge, then an "out" click beside it: the edge runs between them."""
+    """An "in" click's spread claimed past the true edge; an "out" click beside it says the edge runs between them."""
     V, F = two_spheres(subdivisions=4)
     first = np.arange(len(V)) < len(V) // 2
     mask = first & (V[:, 1] > 0.3)  # a cap on the first sphere, as an earlier "in" click's spread left it
     top = int(np.argmax(np.where(first, V[:, 1], -np.inf)))
-    beside = int(F[np.any(F == top, axis=1)][0][F[np.any(F == top, axis=1)][0] != top][0])  # a neighbour of the top
+    ring = np.unique(F[np.any(F == top, axis=1)])
+    beside = int(ring[ring != top][0])  # a neighbour of the top
     alone, _, targets = spread_of(V, F, mask, exclude=[beside])
     assert targets.spreads[0]["depth"] > 5 * MIN_DEPTH and (alone > 0).sum() > 500  # deep: clears most of the cap
     weight, label, targets = spread_of(V, F, mask, include=[top], exclude=[beside])
