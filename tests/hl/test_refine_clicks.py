@@ -54,10 +54,10 @@ def test_new_clicks_override_earlier_opposite_ones():
         merge_clicks(np.array([3]), np.array([3]))
 
 
-def spread_of(V, F, mask, include=(), exclude=(), reach=0.25):
+def spread_of(V, F, mask, include=(), exclude=(), reach=0.25, start=None):
     """Per vertex, the weight of the click term (0 where no click reaches) and its target."""
     targets = click_targets(surface_graph(V, F), np.array(include, np.int64), np.array(exclude, np.int64),
-                            np.asarray(mask, bool), reach)
+                            np.asarray(mask, bool), reach, start)
     weight, label = np.zeros(len(V)), np.full(len(V), -1.0)
     weight[targets.vertices], label[targets.vertices] = targets.weights, targets.targets
     reached = np.zeros(len(V), bool)
@@ -237,14 +237,11 @@ def test_two_opposite_clicks_beside_the_start_fits_boundary_that_both_correct_it
     """The fit drew the boundary right but had its sides swapped: each click of the pair spreads beyond its depth."""
     V, F = flat_sheet()  # 1/60 between vertices
     start = V[:, 0] > 0.0  # the fit: the right half; the truth: the left half
-    graph = surface_graph(V, F)
     at = lambda x, y=0.0: int(np.argmin(np.abs(V[:, 0] - x) + np.abs(V[:, 1] - y)))  # noqa: E731
     inside, outside, far_left = at(-1 / 60), at(1 / 60), at(-0.3)  # "in" left of the edge, "out" right of it
 
     def spread(mask, include, exclude, start):
-        targets = click_targets(graph, np.array(include), np.array(exclude), mask, 0.25, start)
-        weight, label = np.zeros(len(V)), np.full(len(V), -1.0)
-        weight[targets.vertices], label[targets.vertices] = targets.weights, targets.targets
+        weight, label, targets = spread_of(V, F, mask, include, exclude, start=start)
         return weight, label, {s["vertex"]: s["swapped"] for s in targets.spreads}
 
     weight, label, swapped = spread(start, [inside], [outside], start)
