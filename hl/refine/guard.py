@@ -85,8 +85,8 @@ class Guard:
         self.source_state = copy.deepcopy(mlp.state_dict())
         self.best_iteration, self.best_state = 0, self.source_state  # the source field
         self.checks: list[dict] = [{"iteration": 0, **self._parts(self.w_source)}]
-        # the moves within the clicks' reach of the check that moved most (by click weight; see reached_moves)
-        self.most_gain, self.most_moved = 0.0, np.zeros(len(self.w_reached), bool)
+        # the moves within the clicks' reach of the best-scoring check that moved any (see reached_moves)
+        self.moves_score, self.moves = math.inf, np.zeros(len(self.w_reached), bool)
 
     def _parts(self, mask: np.ndarray, unseen: int = 0) -> dict:
         """Score of a mask at the watched vertices (``unseen``: flips beyond the reach elsewhere)."""
@@ -119,8 +119,8 @@ class Guard:
         mask = z >= self.level
         parts = self._parts(mask)
         self.checks.append({"iteration": iteration, **parts})
-        if 0 < parts["gain"] >= self.most_gain:
-            self.most_gain, self.most_moved = parts["gain"], self._moved(mask)
+        if parts["gain"] > 0 and parts["score"] <= self.moves_score:
+            self.moves_score, self.moves = parts["score"], self._moved(mask)
         if parts["score"] <= self.best_score:
             self.best_score, self.best_iteration = parts["score"], iteration
             self.best_state = copy.deepcopy(mlp.state_dict())
@@ -169,13 +169,14 @@ class Guard:
         """(k,) bool over the vertices the clicks reach (``targets.vertices``): what to keep on the surface.
 
         Where the network kept is the source's (after :meth:`verify`), its moves within the reach
-        are not lost: those of the check that moved most (by click weight), the moves the network
-        made towards the clicks' evidence but not without flipping more beyond it. Kept as surface
-        offsets, they change nothing beyond the reach. Where another network is kept: none.
+        are not lost: those of the best-scoring check among those that moved any (the guard's own
+        score, collateral - gain; ties: the later), the moves the network made towards the clicks'
+        evidence while flipping least beyond it for what it moved. Kept as surface offsets, they change
+        nothing beyond the reach. Where another network is kept: none.
         """
         if self.best_iteration != 0:
             return np.zeros(len(self.w_reached), bool)
-        return self.most_moved
+        return self.moves
 
     def record(self) -> dict:
         """What ``run.json`` records: the iteration kept, every check, how many vertices the checks watched

@@ -84,3 +84,28 @@ def test_where_the_source_network_is_kept_its_moves_within_the_reach_are_kept_fo
     assert guard.best_iteration == 0
     assert guard.reached_moves().tolist() == [True, True, True]
     assert guard.record()["moves_kept_on_the_surface"] == 3
+
+
+def test_the_moves_kept_on_the_surface_are_those_of_the_check_that_scored_best_not_the_one_that_moved_most():
+    """Two checks, both worse than the source: the one that flipped less beyond the reach for what it moved wins."""
+    V = np.concatenate([points(30), [[0.02, 0.0, 0.0], [0.0, 0.02, 0.0]]])  # vertices 31, 32: reached by the click
+    n = len(V)
+    hold = np.ones(n, np.float32)
+    hold[[0, 31, 32]] = [0.0, 0.2, 0.6]
+    targets = ClickTargets(np.array([0, 31, 32]), np.ones(3, np.float32), np.array([1.0, 0.8, 0.4], np.float32),
+                           hold, np.array([True, False, False]), np.array([True, False, False]))
+    source_p = np.full(n, 0.3)  # the far vertices out, near the threshold: watched, so the checks see their flips
+    source_p[[0, 31, 32]] = 0.01
+    offsets = np.zeros(n, np.float32)  # with a constant network, what flips where: its log-odds plus these
+    offsets[1:16], offsets[16:31], offsets[32] = -2.0, -3.2, -3.0
+    mlp = constant_field(2.5)  # the click and vertex 31 in (gain 1.8), 15 far vertices flipped
+    guard = Guard(mlp, V, source_p, targets, np.array([0]), np.array([True]), 0.5, offsets)
+    guard.check(mlp, 10)
+    with torch.no_grad():  # all three in (gain 2.2), and all 30 far vertices flipped
+        mlp.net[-1].bias.copy_(torch.tensor([0.0, 3.5]))
+    guard.check(mlp, 20)
+    assert [(c["collateral"], c["gain"]) for c in guard.checks[1:]] == [(15, 1.8), (30, 2.2)]
+    guard.restore(mlp)
+    guard.verify(mlp)
+    assert guard.best_iteration == 0  # both scored worse than the source: its network is kept
+    assert guard.reached_moves().tolist() == [True, True, False]  # the first check's moves, not the second's
