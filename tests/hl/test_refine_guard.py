@@ -65,13 +65,18 @@ def test_vertices_near_the_threshold_and_near_the_clicks_are_watched():
     assert guard.watched.tolist() == [0, 5, 21]
 
 
-def test_where_the_source_network_is_kept_its_moves_within_the_reach_are_kept_for_the_surface():
-    V = np.concatenate([points(30), [[0.02, 0.0, 0.0], [0.0, 0.02, 0.0]]])  # vertices 31, 32: reached by the click
-    n = len(V)
-    hold = np.ones(n, np.float32)
+def a_click_reaching_two() -> tuple[np.ndarray, ClickTargets]:
+    """Vertex 0 clicked "in", 30 far vertices, and vertices 31 and 32 beside the click, reached with weights 0.8, 0.4."""
+    V = np.concatenate([points(30), [[0.02, 0.0, 0.0], [0.0, 0.02, 0.0]]])
+    hold = np.ones(len(V), np.float32)
     hold[[0, 31, 32]] = [0.0, 0.2, 0.6]
-    targets = ClickTargets(np.array([0, 31, 32]), np.ones(3, np.float32), np.array([1.0, 0.8, 0.4], np.float32),
+    return V, ClickTargets(np.array([0, 31, 32]), np.ones(3, np.float32), np.array([1.0, 0.8, 0.4], np.float32),
                            hold, np.array([True, False, False]), np.array([True, False, False]))
+
+
+def test_where_the_source_network_is_kept_its_moves_within_the_reach_are_kept_for_the_surface():
+    V, targets = a_click_reaching_two()
+    n = len(V)
     mlp = constant_field(-4.6)  # all out, far from the threshold: the 30 far vertices are not watched
     guard = Guard(mlp, V, np.full(n, 0.01), targets, np.array([0]), np.array([True]), 0.5)
     assert not guard.reached_moves().any()  # nothing checked yet
@@ -88,12 +93,8 @@ def test_where_the_source_network_is_kept_its_moves_within_the_reach_are_kept_fo
 
 def test_the_moves_kept_on_the_surface_are_those_of_the_check_that_scored_best_not_the_one_that_moved_most():
     """Two checks, both worse than the source: the one that flipped less beyond the reach for what it moved wins."""
-    V = np.concatenate([points(30), [[0.02, 0.0, 0.0], [0.0, 0.02, 0.0]]])  # vertices 31, 32: reached by the click
+    V, targets = a_click_reaching_two()
     n = len(V)
-    hold = np.ones(n, np.float32)
-    hold[[0, 31, 32]] = [0.0, 0.2, 0.6]
-    targets = ClickTargets(np.array([0, 31, 32]), np.ones(3, np.float32), np.array([1.0, 0.8, 0.4], np.float32),
-                           hold, np.array([True, False, False]), np.array([True, False, False]))
     source_p = np.full(n, 0.3)  # the far vertices out, near the threshold: watched, so the checks see their flips
     source_p[[0, 31, 32]] = 0.01
     offsets = np.zeros(n, np.float32)  # with a constant network, what flips where: its log-odds plus these
