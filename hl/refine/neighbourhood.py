@@ -247,9 +247,9 @@ def click_targets(surface: SurfaceGraph, include: np.ndarray, exclude: np.ndarra
         weight[better], target[better], decided[better] = w[better], label, sure[better]
         record.update(depth=depth / surface.diagonal, reach=radius / surface.diagonal, vertices=int(_reaches(w).sum()))
     weight[clicks], target[clicks], decided[clicks] = 1.0, labels, True  # a click holds its own vertex
-    vertices = np.flatnonzero(_reaches(weight))
+    hold = (1.0 - weight).astype(np.float32)
+    vertices = np.flatnonzero(hold < 1.0)  # reached where the hold lets go (_reaches)
     clicked = np.zeros(n, bool)
     clicked[clicks] = True
-    hold = (1.0 - weight).astype(np.float32)
     return ClickTargets(vertices.astype(np.int64), target[vertices].astype(np.float32),
                         weight[vertices].astype(np.float32), hold, clicked[vertices], decided[vertices], spreads)
