@@ -38,15 +38,19 @@ agrees with it), and only as far as three pieces of evidence allow:
 
 **Swapped sides.** Two opposite clicks within ``PARTNER`` mean edges of each
 other, both next to the boundary of the fit the clicks started from (no
-deeper in it than ``MIN_DEPTH``) and both correcting that fit, say that the
-fit drew its boundary there but had the two sides swapped: what lies on
-each click's wrong side is wrong beyond the click's depth. Each of the two
-then spreads to the full ``reach`` without the depth limit, also once it is
-obeyed (from its vertex, through its own side, into the wrong side beyond),
-and decides no more than before (the network carries the rest, under the
-guard's watch). One click of the pair correcting an earlier click instead of
-the fit (a boundary an "out" click pushed a ring too far, put back by an "in"
-click beside it) is not this: there the fit's boundary lay elsewhere.
+farther from it than ``MIN_DEPTH``, on either side), with the "in" click
+farther outside that fit's region than the "out" one, say that the fit drew
+its boundary there but had the two sides swapped: what lies on each click's
+wrong side is wrong beyond the click's depth. That holds for a pair astride
+the fit's boundary, each correcting the fit, and for a pair on one side of it,
+where the fit's boundary ran a ring off the true one (the wrong part,
+next to the right one). Each of the two then spreads to the full ``reach``
+without the depth limit, also once it is obeyed (from its vertex, through
+its own side, into the wrong side beyond), and decides no more than before
+(the network carries the rest, under the guard's watch). Two clicks in the
+fit's order (the "in" one nearer its inside: a boundary an "out" click
+pushed a ring too far, put back by an "in" click beside it) correct where
+the boundary runs, not its sides, and are not a pair.
 
 The field is then pulled towards the click's label on these vertices, with
 their weights, and held where it was everywhere else (``hold``): what the
@@ -149,17 +153,19 @@ def swapped_pairs(surface: SurfaceGraph, clicks: np.ndarray, labels: np.ndarray,
         The prediction of the fit the clicks started from.
     """
     floor = MIN_DEPTH * surface.diagonal
-    inside = _distances(surface.lengths, start, floor)[clicks]  # an "in" click's depth in the start's outside
-    outside = _distances(surface.lengths, ~start, floor)[clicks]
-    candidates = (start[clicks] != labels) & np.isfinite(np.where(labels, inside, outside))
+    # how far outside the start's region each click lies (negative: inside it); inf beyond the floor
+    outward = _distances(surface.lengths, start, floor)[clicks] - _distances(surface.lengths, ~start, floor)[clicks]
+    near_boundary = np.isfinite(outward)
+    partner = PARTNER * float(surface.length.mean())
     paired = np.zeros(len(clicks), bool)
-    for label in (True, False):
-        mine, theirs = candidates & (labels == label), candidates & (labels != label)
-        if mine.any() and theirs.any():
-            sources = np.zeros(surface.n, bool)
-            sources[clicks[theirs]] = True
-            near = _distances(surface.lengths, sources, PARTNER * float(surface.length.mean()))
-            paired[mine] = np.isfinite(near[clicks[mine]])
+    for i in np.flatnonzero(near_boundary & labels):
+        source = np.zeros(surface.n, bool)
+        source[clicks[i]] = True
+        beside = np.isfinite(_distances(surface.lengths, source, partner)[clicks])
+        mates = beside & near_boundary & ~labels & (outward < outward[i])  # "out" clicks nearer the start's inside
+        if mates.any():
+            paired[i] = True
+            paired[mates] = True
     return paired
 
 

@@ -233,7 +233,7 @@ def test_a_click_decides_only_what_lies_no_deeper_than_itself():
     np.testing.assert_array_equal(targets.decided, targets.weights == 1)
 
 
-def test_two_opposite_clicks_beside_the_start_fits_boundary_that_both_correct_it_read_as_swapped_sides():
+def test_two_opposite_clicks_beside_the_start_fits_boundary_in_its_reverse_order_read_as_swapped_sides():
     """The fit drew the boundary right but had its sides swapped: each click of the pair spreads beyond its depth."""
     V, F = flat_sheet()  # 1/60 between vertices
     start = V[:, 0] > 0.0  # the fit: the right half; the truth: the left half
@@ -257,10 +257,21 @@ def test_two_opposite_clicks_beside_the_start_fits_boundary_that_both_correct_it
     after = V[:, 0] > -4 / 60
     weight, label, swapped = spread(after, [inside], [outside], start)
     assert swapped[inside] and weight[far_left] > 0 and label[far_left] == 1
-    # an "out" click putting back what an earlier "in" click carried too far corrects that click, not the fit: no pair
+    # both beside the fit's boundary on its outside, the "in" one farther out: the fit's edge ran a ring off the
+    # true one, its sides swapped all the same (airplane model62, neighbouring-part start: clicks 1-2)
+    weight, label, swapped = spread(start, [at(-2 / 60)], [at(-1 / 60)], start)
+    assert swapped == {at(-2 / 60): True, at(-1 / 60): True} and weight[far_left] > 0 and label[far_left] == 1
+    # both on its inside, the "out" one deeper in it: the same
+    weight, label, swapped = spread(start, [at(1 / 60)], [at(2 / 60)], start)
+    assert swapped == {at(1 / 60): True, at(2 / 60): True} and weight[far_left] > 0 and label[far_left] == 1
+    # in the fit's order ("in" nearer its inside), an "out" click putting back what an earlier "in" click carried
+    # too far corrects where the boundary runs, not its sides: no pair
     carried = V[:, 0] > -3 / 60
-    weight, _, swapped = spread(carried, [at(-4 / 60)], [at(-2 / 60)], start)
-    assert swapped == {at(-4 / 60): False, at(-2 / 60): False} and weight[far_left] == 0
+    weight, _, swapped = spread(carried, [at(-1 / 60)], [at(-2 / 60)], start)
+    assert swapped == {at(-1 / 60): False, at(-2 / 60): False} and weight[far_left] == 0
+    # nor a pair in the reverse order farther from the boundary than the floor (MIN_DEPTH: 3.4 rings here)
+    weight, _, swapped = spread(start, [at(-5 / 60)], [at(-4 / 60)], start)
+    assert not any(swapped.values())
 
 
 def test_a_click_beside_an_opposite_one_counts_as_next_to_the_boundary_however_deep_it_lies():
