@@ -7,8 +7,13 @@ machine, which wall time does. The CLIP is the tiny random one, so the whole ste
 mostly overhead. The table ends with the sum of the parts and the measured overhead
 (step - bare CLIP), so a remainder shows what no part explains.
 
+With ``--threads N`` (N > 1) torch runs N threads and every figure is wall time instead
+(the calling thread's CPU time misses the pool's work): whether the parts still add up to
+the overhead with a thread pool, or leave a remainder that only the whole step shows.
+
     python benchmarks/bench_overhead.py                      # 50k faces
     python benchmarks/bench_overhead.py --faces 5000 1000000 --repeats 20
+    python benchmarks/bench_overhead.py --threads 2          # wall time, 2 torch threads
     PYTHONPATH=/path/to/other/checkout python benchmarks/bench_overhead.py   # the same against another commit
 """
 
@@ -25,7 +30,7 @@ sys.path.insert(0, str(Path(__file__).parent))
 from common import bumpy_sphere, print_table  # noqa: E402
 
 
-def parts(n_faces: int, repeats: int, clip_spec: str, precision: str = "fp32") -> dict:
+def parts(n_faces: int, repeats: int, clip_spec: str, precision: str = "fp32", threads: int = 1) -> dict:
     import torch
 
     import hl
@@ -33,11 +38,13 @@ def parts(n_faces: int, repeats: int, clip_spec: str, precision: str = "fp32") -
     from hl.loop import deterministic
     from hl.shading import anchor_values_to_pixels
 
-    torch.set_num_threads(1)
+    torch.set_num_threads(threads)
+    # a pool's work runs on other threads, which the calling thread's CPU time does not see
+    clock = time.thread_time if threads == 1 else time.perf_counter
     V, F = bumpy_sphere(n_faces)
     config = hl.preset("paper", object="sphere", region="bump", clip=clip_spec, device="cpu",
                        precision=precision)
-    config.views.primary_view, config.views.bank_size, config.threads = (0.0, 0.0), 16, 1
+    config.views.primary_view, config.views.bank_size, config.threads = (0.0, 0.0), 16, threads
     h = hl.Highlighter((V, F), config, progress=False)
     h.build_bank()
     mlp, optimizer, generator = h.new_state()
@@ -73,9 +80,9 @@ def parts(n_faces: int, repeats: int, clip_spec: str, precision: str = "fp32") -
             fn()
         times = []
         for _ in range(repeats):
-            start = time.thread_time()
+            start = clock()
             fn()
-            times.append(time.thread_time() - start)
+            times.append(clock() - start)
         return 1000 * statistics.median(times)
 
     with deterministic(h.device):
@@ -84,11 +91,11 @@ def parts(n_faces: int, repeats: int, clip_spec: str, precision: str = "fp32") -
         row["sum of parts (ms)"] = sum(row[f"{k} (ms)"] for k in work)
         pairs = []
         for _ in range(repeats):
-            start = time.thread_time()
+            start = clock()
             bare_clip()
-            middle = time.thread_time()
+            middle = clock()
             h.step(mlp, optimizer, generator)
-            pairs.append((middle - start, time.thread_time() - middle))
+            pairs.append((middle - start, clock() - middle))
         row["overhead: step - bare CLIP (ms)"] = 1000 * statistics.median(s - c for c, s in pairs)
     return row
 
@@ -99,13 +106,18 @@ def main():
     parser.add_argument("--repeats", type=int, default=10)
     parser.add_argument("--clip", default="hl-tiny:random")
     parser.add_argument("--precision", default="fp32", choices=["fp32", "bf16", "fp16"], help="CLIP's precision")
+    parser.add_argument("--threads", type=int, default=1,
+                        help="torch threads (default 1: CPU time; more: wall time, the pool's work included)")
     args = parser.parse_args()
     import logging
 
     logging.getLogger("hl").setLevel(logging.ERROR)
-    rows = [parts(n, args.repeats, args.clip, args.precision) for n in args.faces]
-    print_table(rows, f"CPU time per part of an iteration, forward + backward (1 torch thread, {args.clip}, "
-                      f"medians of {args.repeats})")
+    if args.threads < 1:
+        parser.error("--threads must be at least 1")
+    rows = [parts(n, args.repeats, args.clip, args.precision, args.threads) for n in args.faces]
+    what = "CPU time" if args.threads == 1 else "wall time"
+    print_table(rows, f"{what} per part of an iteration, forward + backward ({args.threads} torch thread"
+                      f"{'s' * (args.threads > 1)}, {args.clip}, medians of {args.repeats})")
 
 
 if __name__ == "__main__":
