@@ -25,9 +25,9 @@ def add_highlight_options(parser: argparse.ArgumentParser, group_title: str = "h
     g.add_argument("--seed", type=int, default=None, help="random seed (default 0); same seed, same result on CPU")
     g.add_argument("--device", default=None, help="auto, cpu, cuda or cuda:N (default auto)")
     g.add_argument("--precision", default=None, choices=PRECISIONS,
-                   help="arithmetic of CLIP's image encoder (default auto: bf16 on CPUs with AMX, bf16 on "
-                        "CUDA GPUs that have it natively, else fp16 on CUDA, else fp32); the field, loss and "
-                        "optimiser stay fp32")
+                   help="arithmetic of CLIP's image encoder (default auto: bf16 on CPUs where a start-up probe "
+                        "finds it clearly faster, bf16 on CUDA GPUs that have it natively, else fp16 on CUDA, "
+                        "else fp32); the field, loss and optimiser stay fp32")
     g.add_argument("--threads", type=int, default=None, metavar="N",
                    help="torch CPU threads (default: torch's choice; recorded in config.json, since CPU results "
                         "are bit-identical only at the same thread count)")

@@ -20,17 +20,21 @@ Precision: the weights stay fp32 and the image encoder of the guidance loss
 runs under ``torch.autocast`` in bf16 or fp16 when asked (matrix products in
 reduced precision, layer norms and softmax in fp32). The text embedding and
 the primary-view scores are always computed in fp32. ``auto`` picks bf16 on
-CPUs with AMX-BF16 (the only CPUs where it measured faster than fp32), bf16
-on GPUs with native bf16 (compute capability 8.0 or newer), fp16 on older
-GPUs, and fp32 everywhere else; see :func:`resolve_precision`.
+CPUs with bf16 instructions (AMX-BF16 or AVX512-BF16) where a short probe
+finds bf16 matrix products clearly faster than fp32, bf16 on GPUs with native
+bf16 (compute capability 8.0 or newer), fp16 on older GPUs, and fp32
+everywhere else; see :func:`resolve_precision`.
 """
 
 from __future__ import annotations
 
 import contextlib
 import copy
+import functools
 import logging
 import os
+import statistics
+import time
 import zipfile
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -64,24 +68,74 @@ AUTOCAST_DTYPES = {"bf16": torch.bfloat16, "fp16": torch.float16}
 FP16_GRAD_SCALE = 2.0 ** 12
 
 
-def cpu_bf16_is_fast(capabilities: Mapping) -> bool:
-    """Whether bf16 autocast beats fp32 on a CPU with these ``torch.cpu.get_capabilities()``.
+#: How much faster bf16 matrix products must be than fp32 in :func:`cpu_bf16_speedup` before ``auto``
+#: picks bf16 on a CPU. The CPUs measured sit far from it on either side (0.7x to 4x), so the choice
+#: does not flip between runs on one machine.
+CPU_BF16_MIN_SPEEDUP = 1.5
 
-    Only AMX-BF16 tiles pay: on this project's Xeon, a ViT-B/32 forward+backward
-    of 5 views took 0.44 s in fp32 and 0.14 s in bf16 with AMX, but bf16 took
-    0.54 s with AVX512-BF16 alone and 1.5 s with neither (oneDNN limited through
-    ``ONEDNN_MAX_CPU_ISA``; ``benchmarks/bench_precision.py speed``).
+
+def cpu_has_bf16_instructions(capabilities: Mapping) -> bool:
+    """Whether a CPU with these ``torch.cpu.get_capabilities()`` has bf16 dot-product instructions.
+
+    AMX-BF16 tiles or AVX512-BF16. Without either, bf16 is converted to fp32 and back around
+    every product, always slower than fp32, so there is nothing to measure.
     """
-    return bool(capabilities.get("amx_bf16", False) and capabilities.get("amx_tile", False))
+    amx = capabilities.get("amx_bf16", False) and capabilities.get("amx_tile", False)
+    return bool(amx or capabilities.get("avx512_bf16", False))
 
 
-def _amx_usable() -> bool:
-    """AMX present, not switched off for oneDNN, and granted by the OS (Linux hands AMX out on request)."""
-    isa = os.environ.get("ONEDNN_MAX_CPU_ISA", "ALL").upper()
-    if not cpu_bf16_is_fast(torch.cpu.get_capabilities()) or not ("AMX" in isa or isa in ("ALL", "DEFAULT")):
-        return False
-    init = getattr(torch.cpu, "_init_amx", None)
-    return bool(init()) if init is not None else True
+@functools.lru_cache(maxsize=None)
+def cpu_bf16_speedup() -> float:
+    """fp32 time / bf16 time of a (256, 768) @ (768, 3072) product on this CPU: about 0.1 s, once per process.
+
+    Measured rather than read off the instruction set, because the instructions do not tell:
+    with AVX512-BF16 alone, a ViT-B/32 forward+backward of 5 views took 0.54 s in bf16 against
+    0.44 s in fp32 on a Xeon, but 0.22 s against 0.82 s on an AMD EPYC; with AMX, 0.14 s
+    against 0.44 s (``benchmarks/bench_precision.py speed``, ``bench_highlight.py`` on the EPYC). The shape is one of ViT-B/32's
+    MLP products on 5 views, whose speed-up follows the whole encoder's. Medians of 5
+    alternating pairs after a warm-up, at the current torch thread count; one pair where bf16
+    is far slower.
+    """
+    init_amx = getattr(torch.cpu, "_init_amx", None)
+    if init_amx is not None:
+        init_amx()  # Linux grants AMX state on request; without it oneDNN falls back to AVX-512
+    generator = torch.Generator().manual_seed(0)
+    a32 = torch.randn(256, 768, generator=generator)
+    b32 = torch.randn(768, 3072, generator=generator)
+    a16, b16 = a32.bfloat16(), b32.bfloat16()
+
+    def seconds(a, b):
+        start = time.perf_counter()
+        torch.mm(a, b)
+        return time.perf_counter() - start
+
+    ratios = []
+    with torch.no_grad():
+        seconds(a32, b32), seconds(a16, b16)  # warm-up: the first bf16 product builds its kernel
+        for _ in range(5):
+            ratios.append(seconds(a32, b32) / seconds(a16, b16))
+            if ratios[0] < CPU_BF16_MIN_SPEEDUP / 4:
+                break  # far too slow to matter (emulated bf16: 1 s a product); no need to wait for 5
+    return statistics.median(ratios)
+
+
+def cpu_bf16_verdict(capabilities: Mapping, speedup) -> tuple[bool, str]:
+    """Whether bf16 beats fp32 on this CPU, and the phrase that says why.
+
+    Parameters
+    ----------
+    capabilities : Mapping
+        ``torch.cpu.get_capabilities()``.
+    speedup : callable
+        () -> float, fp32 time / bf16 time (:func:`cpu_bf16_speedup`); called only where the
+        CPU has bf16 instructions.
+    """
+    if not cpu_has_bf16_instructions(capabilities):
+        return False, "this CPU has no bf16 instructions (AMX-BF16 or AVX512-BF16), so bf16 is slower than fp32"
+    factor = speedup()
+    if factor >= CPU_BF16_MIN_SPEEDUP:
+        return True, f"bf16 matrix products are {factor:.1f}x as fast as fp32 on this CPU"
+    return False, f"bf16 matrix products are only {factor:.1f}x as fast as fp32 on this CPU"
 
 
 def _cuda_bf16_native(device: torch.device) -> bool:
@@ -113,9 +167,8 @@ def resolve_precision(precision: str, device: torch.device) -> tuple[str, str]:
                 return "bf16", f"auto: {torch.cuda.get_device_name(device)} has native bf16"
             return "fp16", f"auto: {torch.cuda.get_device_name(device)} has no native bf16, so fp16"
         if device.type == "cpu":
-            if _amx_usable():
-                return "bf16", "auto: this CPU has AMX-BF16"
-            return "fp32", "auto: this CPU has no AMX-BF16, where bf16 is slower than fp32"
+            fast, why = cpu_bf16_verdict(torch.cpu.get_capabilities(), cpu_bf16_speedup)
+            return ("bf16" if fast else "fp32"), f"auto: {why}"
         return "fp32", f"auto: reduced precision is not set up for {device.type}"
     if precision == "fp32":
         return "fp32", "as configured"
@@ -126,9 +179,11 @@ def resolve_precision(precision: str, device: torch.device) -> tuple[str, str]:
         log.warning("%s has no native bf16: bf16 is emulated and slow here; fp16 is the fast choice",
                     torch.cuda.get_device_name(device))
     if device.type == "cpu":
-        if precision == "bf16" and not _amx_usable():
-            log.warning("this CPU has no AMX-BF16: bf16 is slower than fp32 here (--precision fp32 is faster)")
         caps = torch.cpu.get_capabilities()
+        if precision == "bf16":
+            fast, why = cpu_bf16_verdict(caps, cpu_bf16_speedup)
+            if not fast:
+                log.warning("%s: --precision fp32 is faster here", why)
         if precision == "fp16" and not (caps.get("avx512_fp16", False) or caps.get("amx_fp16", False)):
             log.warning("this CPU has no AVX512-FP16: fp16 runs on slow fallback kernels here (use --precision fp32)")
     return precision, "as configured"

@@ -2,6 +2,9 @@
 
 import json
 import logging
+import os
+import subprocess
+import sys
 from types import SimpleNamespace
 
 import numpy as np
@@ -11,7 +14,7 @@ import trimesh
 
 import hl
 from hl import clip_model
-from hl.clip_model import cpu_bf16_is_fast, load_clip, resolve_precision
+from hl.clip_model import load_clip, resolve_precision
 from hl.config import AugmentConfig, config_from_dict, config_to_dict
 from hl.errors import InputError
 from hl.guidance import ClipGuidance
@@ -21,31 +24,57 @@ CPU = torch.device("cpu")
 
 # -- what auto picks ----------------------------------------------------------------------------
 
-@pytest.mark.parametrize("caps, fast", [
+@pytest.mark.parametrize("caps, has", [
     ({"amx_bf16": True, "amx_tile": True, "avx512_bf16": True}, True),
-    ({"avx512_bf16": True, "avx512_f": True}, False),  # measured slower than fp32 without AMX
+    ({"avx512_bf16": True, "avx512_f": True}, True),  # fast on an AMD EPYC, slow on a Xeon: measured
+    ({"amx_bf16": True}, False),  # no tiles, no AVX512-BF16
     ({"avx2": True}, False),
     ({"architecture": "arm64", "bf16": True}, False),  # not measured: fp32 unless asked
 ])
-def test_bf16_counts_as_fast_only_with_amx(caps, fast):
-    assert cpu_bf16_is_fast(caps) is fast
+def test_bf16_instructions_are_amx_or_avx512_bf16(caps, has):
+    assert clip_model.cpu_has_bf16_instructions(caps) is has
 
 
-def test_auto_on_cpu_follows_the_cpu(monkeypatch):
-    monkeypatch.setattr(torch.cpu, "get_capabilities", lambda: {"amx_bf16": True, "amx_tile": True})
-    monkeypatch.setattr(torch.cpu, "_init_amx", lambda: True, raising=False)
-    monkeypatch.delenv("ONEDNN_MAX_CPU_ISA", raising=False)
-    precision, why = resolve_precision("auto", CPU)
-    assert precision == "bf16" and "AMX" in why
-    monkeypatch.setenv("ONEDNN_MAX_CPU_ISA", "AVX512_CORE_BF16")  # AMX switched off for oneDNN
-    assert resolve_precision("auto", CPU)[0] == "fp32"
-    monkeypatch.delenv("ONEDNN_MAX_CPU_ISA")
-    monkeypatch.setattr(torch.cpu, "_init_amx", lambda: False, raising=False)  # the OS refused AMX state
-    assert resolve_precision("auto", CPU)[0] == "fp32"
+def _never_measured():
+    raise AssertionError("a CPU without bf16 instructions needs no probe")
+
+
+def test_the_verdict_follows_the_probe_on_cpus_with_bf16_instructions():
+    caps = {"avx512_bf16": True}
+    fast, why = clip_model.cpu_bf16_verdict(caps, lambda: 3.96)
+    assert fast and "4.0x" in why
+    fast, why = clip_model.cpu_bf16_verdict(caps, lambda: 0.82)
+    assert not fast and "only 0.8x" in why
+    assert clip_model.cpu_bf16_verdict(caps, lambda: clip_model.CPU_BF16_MIN_SPEEDUP)[0]
+    assert not clip_model.cpu_bf16_verdict(caps, lambda: clip_model.CPU_BF16_MIN_SPEEDUP - 0.01)[0]
+    fast, why = clip_model.cpu_bf16_verdict({"avx2": True}, _never_measured)
+    assert not fast and "no bf16 instructions" in why
+
+
+def test_auto_on_cpu_follows_the_measurement(monkeypatch, caplog):
     monkeypatch.setattr(torch.cpu, "get_capabilities", lambda: {"avx512_bf16": True})
+    monkeypatch.setattr(clip_model, "cpu_bf16_speedup", lambda: 3.9)
     precision, why = resolve_precision("auto", CPU)
-    assert precision == "fp32" and "slower" in why
-    assert resolve_precision("fp16", CPU)[0] == "fp16"  # explicit choices stand (with a warning)
+    assert precision == "bf16" and "3.9x as fast" in why
+    monkeypatch.setattr(clip_model, "cpu_bf16_speedup", lambda: 0.8)
+    precision, why = resolve_precision("auto", CPU)
+    assert precision == "fp32" and "only 0.8x" in why
+    with caplog.at_level(logging.WARNING, logger="hl"):
+        assert resolve_precision("bf16", CPU)[0] == "bf16"  # explicit choices stand, with a warning
+    assert "fp32 is faster here" in caplog.text
+    monkeypatch.setattr(torch.cpu, "get_capabilities", lambda: {"avx2": True})
+    monkeypatch.setattr(clip_model, "cpu_bf16_speedup", _never_measured)
+    assert resolve_precision("auto", CPU)[0] == "fp32"
+    assert resolve_precision("fp16", CPU)[0] == "fp16"
+
+
+def test_the_probe_finds_bf16_slow_where_onednn_may_not_use_bf16_instructions():
+    # oneDNN reads its instruction-set limit once, at start-up: a fresh process
+    code = "from hl.clip_model import cpu_bf16_speedup; print(cpu_bf16_speedup())"
+    out = subprocess.run([sys.executable, "-c", code], env={**os.environ, "ONEDNN_MAX_CPU_ISA": "AVX2"},
+                         capture_output=True, text=True, check=True)
+    speedup = float(out.stdout.strip().splitlines()[-1])
+    assert 0 < speedup < clip_model.CPU_BF16_MIN_SPEEDUP
 
 
 def _fake_gpu(monkeypatch, major: int, bf16_at_all: bool):
