@@ -8,6 +8,7 @@ part fits in a few minutes on a 2-core CPU; run them one at a time:
     python benchmarks/bench_precision.py run --precision fp32   # one 300-iteration run, cached; then the table
     python benchmarks/bench_precision.py run --precision bf16   # ... compared with the cached fp32 run
     python benchmarks/bench_precision.py run --precision fp32 --threads 1   # control: fp32 summed in another order
+    python benchmarks/bench_precision.py run --precision fp32 --field-precision bf16   # the field trained under bf16
     python benchmarks/bench_precision.py large              # ViT-L/14 on a few views: embeddings and gradients
     python benchmarks/bench_precision.py speed              # fp32 vs bf16 per CPU instruction set (why auto measures before picking bf16)
 
@@ -127,6 +128,25 @@ def part_gradients(args):
           f"these iterations' view draws (mean {statistics.mean(similarities):.3g}).")
 
 
+def train_field_in_bf16():
+    """Make :class:`hl.field.FieldMLP` compute its training forward (and so its backward) under bf16 autocast.
+
+    An experiment, in this process only: whether a bf16 field, 2.6x faster on CPUs with bf16
+    instructions, changes the result more than fp32's own rounding. The weights and Adam stay fp32,
+    and the saved probabilities are evaluated in fp32 (:func:`hl.field.class_scores` calls the
+    layers, not ``forward``).
+    """
+    import torch
+    from hl.field import FieldMLP
+
+    def forward(self, x):
+        with torch.autocast(x.device.type, dtype=torch.bfloat16):
+            scores = self.net(x)
+        return torch.softmax(scores.float(), dim=-1)[:, 1]
+
+    FieldMLP.forward = forward
+
+
 def cache_file(args, precision: str) -> Path:
     name = f"{Path(args.mesh).stem}-{args.clip.replace(':', '_').replace('/', '_')}-{args.iterations}it-" \
            f"seed{args.seed}-{args.device}-{precision}.npz"
@@ -138,6 +158,9 @@ def part_run(args):
     import hl
 
     label = args.precision + (f"-{args.threads}thread" if args.threads else "")
+    if args.field_precision == "bf16":
+        label += "-bf16field"
+        train_field_in_bf16()
     path = cache_file(args, label)
     if not path.is_file():
         h = highlighter(args, args.clip, args.precision, args.iterations, args.threads)
@@ -258,6 +281,8 @@ def main():
                         help="run: torch threads (another count changes only the order of fp32 sums: a control)")
     parser.add_argument("--repeats", type=int, default=None, help="large: batches (default 2); speed: pairs (7)")
     parser.add_argument("--variants", nargs="+", default=list(VARIANTS), help="large: variants compared")
+    parser.add_argument("--field-precision", default="fp32", choices=["fp32", "bf16"],
+                        help="run: the field's training arithmetic (bf16: an experiment, see train_field_in_bf16)")
     parser.add_argument("--cache", default=str(DEFAULT_CACHE), help="run: folder of cached runs")
     parser.add_argument("--isa-child", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args()
