@@ -91,10 +91,10 @@ def cpu_bf16_speedup() -> float:
     Measured rather than read off the instruction set, because the instructions do not tell:
     with AVX512-BF16 alone, a ViT-B/32 forward+backward of 5 views took 0.54 s in bf16 against
     0.44 s in fp32 on a Xeon, but 0.22 s against 0.82 s on an AMD EPYC; with AMX, 0.14 s
-    against 0.44 s (``benchmarks/bench_precision.py speed``, ``bench_highlight.py`` on the EPYC). The shape is one of ViT-B/32's
-    MLP products on 5 views, whose speed-up follows the whole encoder's. Medians of 5
-    alternating pairs after a warm-up, at the current torch thread count; one pair where bf16
-    is far slower.
+    against 0.44 s (``benchmarks/bench_precision.py speed``; ``bench_highlight.py`` on the EPYC).
+    The shape is one of ViT-B/32's MLP products on 5 views, whose speed-up follows the whole
+    encoder's. Medians of 5 alternating pairs after a warm-up, at the current torch thread
+    count; one pair where bf16 is far slower.
     """
     init_amx = getattr(torch.cpu, "_init_amx", None)
     if init_amx is not None:
