@@ -9,6 +9,7 @@ part fits in a few minutes on a 2-core CPU; run them one at a time:
     python benchmarks/bench_precision.py run --precision bf16   # ... compared with the cached fp32 run
     python benchmarks/bench_precision.py run --precision fp32 --threads 1   # control: fp32 summed in another order
     python benchmarks/bench_precision.py run --precision fp32 --field-precision bf16   # the field trained under bf16
+    python benchmarks/bench_precision.py run --precision fp32 --field-precision bf16-hidden   # ... but its first and last layer
     python benchmarks/bench_precision.py large              # ViT-L/14 on a few views: embeddings and gradients
     python benchmarks/bench_precision.py speed              # fp32 vs bf16 per CPU instruction set (why auto measures)
 
@@ -128,21 +129,33 @@ def part_gradients(args):
           f"these iterations' view draws (mean {statistics.mean(similarities):.3g}).")
 
 
-def train_field_in_bf16():
+def train_field_in_bf16(hidden_only: bool = False):
     """Make :class:`hl.field.FieldMLP` compute its training forward (and so its backward) under bf16 autocast.
 
     An experiment, in this process only: whether a bf16 field, 2.6x faster on CPUs with bf16
     instructions, changes the result more than fp32's own rounding. The weights and Adam stay fp32,
     and the saved probabilities are evaluated in fp32 (:func:`hl.field.class_scores` calls the
     layers, not ``forward``).
+
+    With ``hidden_only`` only the width x width layers compute in bf16; the first layer (xyz ->
+    width) and the last (width -> 2) stay fp32. Those two hold under 1 % of the products, but
+    under autocast the first rounds the positions themselves to 8 bits of mantissa: by up to
+    0.003 in the unit frame, a quarter of the median edge on the 22k-vertex horse.
     """
     import torch
     from hl.field import FieldMLP
 
     def forward(self, x):
+        if not hidden_only:
+            with torch.autocast(x.device.type, dtype=torch.bfloat16):
+                scores = self.net(x)
+            return torch.softmax(scores.float(), dim=-1)[:, 1]
+        first, *hidden, last = self.net  # hidden: (ReLU, LayerNorm), then depth x (Linear, ReLU, LayerNorm)
+        h = first(x)
         with torch.autocast(x.device.type, dtype=torch.bfloat16):
-            scores = self.net(x)
-        return torch.softmax(scores.float(), dim=-1)[:, 1]
+            for layer in hidden:
+                h = layer(h)
+        return torch.softmax(last(h.float()), dim=-1)[:, 1]
 
     FieldMLP.forward = forward
 
@@ -158,9 +171,9 @@ def part_run(args):
     import hl
 
     label = args.precision + (f"-{args.threads}thread" if args.threads else "")
-    if args.field_precision == "bf16":
-        label += "-bf16field"
-        train_field_in_bf16()
+    if args.field_precision != "fp32":
+        label += {"bf16": "-bf16field", "bf16-hidden": "-bf16hiddenfield"}[args.field_precision]
+        train_field_in_bf16(hidden_only=args.field_precision == "bf16-hidden")
     path = cache_file(args, label)
     if not path.is_file():
         h = highlighter(args, args.clip, args.precision, args.iterations, args.threads)
@@ -281,8 +294,8 @@ def main():
                         help="run: torch threads (another count changes only the order of fp32 sums: a control)")
     parser.add_argument("--repeats", type=int, default=None, help="large: batches (default 2); speed: pairs (7)")
     parser.add_argument("--variants", nargs="+", default=list(VARIANTS), help="large: variants compared")
-    parser.add_argument("--field-precision", default="fp32", choices=["fp32", "bf16"],
-                        help="run: the field's training arithmetic (bf16: an experiment, see train_field_in_bf16)")
+    parser.add_argument("--field-precision", default="fp32", choices=["fp32", "bf16", "bf16-hidden"],
+                        help="run: the field's training arithmetic (an experiment, see train_field_in_bf16)")
     parser.add_argument("--cache", default=str(DEFAULT_CACHE), help="run: folder of cached runs")
     parser.add_argument("--isa-child", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args()
