@@ -140,7 +140,7 @@ def train_field_in_bf16(hidden_only: bool = False):
     With ``hidden_only`` only the width x width layers compute in bf16; the first layer (xyz ->
     width) and the last (width -> 2) stay fp32. Those two hold under 1 % of the products, but
     under autocast the first rounds the positions themselves to 8 bits of mantissa: by up to
-    0.003 in the unit frame, a quarter of the median edge on the 22k-vertex horse.
+    0.003 in the unit frame, a fifth of the median edge on the 22k-vertex horse.
     """
     import torch
     from hl.field import FieldMLP
