@@ -9,7 +9,7 @@ part fits in a few minutes on a 2-core CPU; run them one at a time:
     python benchmarks/bench_precision.py run --precision bf16   # ... compared with the cached fp32 run
     python benchmarks/bench_precision.py run --precision fp32 --threads 1   # control: fp32 summed in another order
     python benchmarks/bench_precision.py run --precision fp32 --field-precision bf16   # the field trained under bf16
-    python benchmarks/bench_precision.py run --precision fp32 --field-precision bf16-hidden   # ... but its first and last layer
+    python benchmarks/bench_precision.py run --precision fp32 --field-precision bf16-hidden   # ... its first and last layer in fp32
     python benchmarks/bench_precision.py large              # ViT-L/14 on a few views: embeddings and gradients
     python benchmarks/bench_precision.py speed              # fp32 vs bf16 per CPU instruction set (why auto measures)
 
