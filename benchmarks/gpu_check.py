@@ -32,11 +32,12 @@ PY = sys.executable
 @dataclass
 class Step:
     name: str
+    log: str
+    """The step's log file in the out folder, without ``.log`` (one per step: two steps' names may begin alike)."""
     command: list
     timeout: float
     summarise: object = None  # callable(log text, out folder) -> str
     env: dict = field(default_factory=dict)
-    needs_cuda: bool = False
 
 
 @dataclass
@@ -62,7 +63,7 @@ DRY = Setting("cpu", "hl-tiny:random", "hl-tiny:random", [1000], 1, 1, 4, 0, 3.0
 def run_step(step: Step, out: Path, budget_left: float) -> dict:
     """Run one step in its own process group; kill the group at its timeout."""
     timeout = min(step.timeout, budget_left)  # already scaled by the setting's slack
-    log = out / f"{step.name.split()[0].replace('/', '_')}.log"
+    log = out / f"{step.log}.log"
     start = time.perf_counter()
     env = {**os.environ, "PYTHONUNBUFFERED": "1", **step.env}
     with open(log, "w") as f:
@@ -262,26 +263,24 @@ def steps(s: Setting, out: Path, dry: bool) -> list:
                 out / "bench_peak.json"]
     internal = [PY, HERE / "gpu_check.py", "--out", out, *(["--dry-run"] if dry else []), "--step"]
     return [
-        Step("environment", [PY, "-c", ENV_PROBE], 60, summarise_env),
-        Step("pytest -m device (CUDA)", [PY, "-m", "pytest", "-q", "-m", "device", "-p", "no:cacheprovider",
-                                         *device_args, *pytest_select, *pytest_paths], 150, summarise_pytest,
-             env={"HL_TEST_DEVICE": s.device}),
-        Step(f"bench_highlight {s.small_clip} fp32/bf16/fp16", [*bench, "--clip", s.small_clip,
-                                                                "--json", out / "bench_small.json"],
-             100, bench_summary("bench_small")),
-        Step(f"bench_highlight {s.large_clip} fp32/bf16/fp16", [*bench, "--clip", s.large_clip,
-                                                                "--json", out / "bench_large.json"],
-             120, bench_summary("bench_large")),
-        Step("projected 2500-iteration ViT-L/14 run", ["true"], 5, summarise_projection),
-        Step(f"peak memory at {s.sizes[-1]} faces (default bank)", peak, 100, summarise_peak),
-        Step("determinism (same seed; deterministic kernels)",
+        Step("environment", "environment", [PY, "-c", ENV_PROBE], 60, summarise_env),
+        Step("pytest -m device (CUDA)", "pytest",
+             [PY, "-m", "pytest", "-q", "-m", "device", "-p", "no:cacheprovider", *device_args, *pytest_select,
+              *pytest_paths], 150, summarise_pytest, env={"HL_TEST_DEVICE": s.device}),
+        Step(f"bench_highlight {s.small_clip} fp32/bf16/fp16", "bench_small",
+             [*bench, "--clip", s.small_clip, "--json", out / "bench_small.json"], 100, bench_summary("bench_small")),
+        Step(f"bench_highlight {s.large_clip} fp32/bf16/fp16", "bench_large",
+             [*bench, "--clip", s.large_clip, "--json", out / "bench_large.json"], 120, bench_summary("bench_large")),
+        Step("projected 2500-iteration ViT-L/14 run", "projected", ["true"], 5, summarise_projection),
+        Step(f"peak memory at {s.sizes[-1]} faces (default bank)", "peak", peak, 100, summarise_peak),
+        Step("determinism (same seed; deterministic kernels)", "determinism",
              [PY, HERE / "bench_determinism.py", "--device", s.device, "--clip", s.small_clip, "--iterations",
               max(2, s.iterations), "--faces", 5000 if not dry else 1000, "--bank-size", s.bank, "--json",
               out / "determinism.json"], 100, summarise_determinism),
-        Step("hl-segment on the device", [*internal, "segment"], 60, summarise_cli("SEGMENT")),
-        Step("hl batch on the device (local workers; Ray --gpus-per-job)", [*internal, "batch"], 90,
+        Step("hl-segment on the device", "segment", [*internal, "segment"], 60, summarise_cli("SEGMENT")),
+        Step("hl batch on the device (local workers; Ray --gpus-per-job)", "batch", [*internal, "batch"], 90,
              summarise_cli("BATCH")),
-        Step("hl stylize on the device (then --resume of the finished run)", [*internal, "stylize"], 90,
+        Step("hl stylize on the device (then --resume of the finished run)", "stylize", [*internal, "stylize"], 90,
              summarise_cli("STYLIZE")),
     ]
 

@@ -24,4 +24,7 @@ def test_the_dry_run_gives_one_row_per_step_and_every_step_passes(tmp_path):
     assert "passed" in next(v for k, v in results.items() if k.startswith("pytest"))
     assert "ratio" in next(v for k, v in results.items() if k.startswith("bench_highlight"))
     assert "bit-identical True" in next(v for k, v in results.items() if k.startswith("determinism"))
+    logs = sorted(tmp_path.glob("*.log"))  # each step keeps its own log: none overwrites another's
+    assert len(logs) == len(rows), [p.name for p in logs]
+    assert all(p.read_text().startswith("$ ") for p in logs)
     assert done.returncode == 0
