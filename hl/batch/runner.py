@@ -41,7 +41,7 @@ from ..atomic import write_text_atomic
 from ..errors import InputError
 from .kinds import get_kind
 from .results import (RESULTS_CSV, format_table, region_means, result_row, write_region_means, write_results)
-from .store import RECORD_FILE, Store, differences, job_settings
+from .store import RECORD_FILE, Store, differences, job_settings, recorded_settings
 
 log = logging.getLogger("hl")
 
@@ -119,7 +119,7 @@ def plan(jobs, store: Store, settings: dict, jobs_file: str = "JOBS") -> dict:
         if status == "failed":
             actions[job.id] = ("retry", record)
             continue
-        changed = differences(record.get("settings") or {}, settings[job.id])
+        changed = differences(recorded_settings(record.get("settings") or {}), settings[job.id])
         if changed:
             raise InputError(f"{jobs_file} row {job.row}: {store.folder(job.id)} holds a {status} job made with other "
                              f"settings ({', '.join(changed[:4])} differ); remove that folder to run the job "

@@ -20,6 +20,7 @@ interrupted one continues from its files, a failed one runs again.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import shutil
@@ -40,15 +41,51 @@ _EXECUTION_SETTINGS = ("threads", "device")
 
 
 def job_settings(job, mesh_sha256: str) -> dict:
-    """What decides a job's result: kind, mesh bytes, prompt and configuration (not threads or device)."""
+    """What decides a job's result, as its record keeps it (``batch.json``'s ``settings``).
+
+    Kind, mesh bytes (SHA-256), object and regions, the configuration (not threads,
+    device or checkpoint interval), the kind's own settings (a stylize job's prompt,
+    preset, iterations and ``within``) and the SHA-256 of each file the kind hands the
+    worker besides the mesh (``within``'s region).
+    """
+    from .kinds import get_kind
+
+    kind = get_kind(job.kind)
+    files = kind.files(job) if kind.files is not None else {}
+    return _settings(job.kind, mesh_sha256, job.object, job.regions, job.config, job.extra,
+                     {name: hashlib.sha256(data).hexdigest() for name, data in files.items()})
+
+
+def recorded_settings(recorded: dict) -> dict:
+    """A record's settings as :func:`job_settings` would write them today, to compare with a job's.
+
+    The recorded config is read back as ``--resume`` reads a run's ``config.json``
+    (``config_from_dict``): a setting that the record predates takes the value its runs
+    computed with, so adding a setting does not make every finished job of an older batch
+    "made with other settings". Records from before the kind's own settings and files
+    were kept read as having none: right for highlight and regions jobs, and a stylize
+    job's cannot be checked, so it differs. A record that cannot be read so (another
+    version's) is returned as it stands.
+    """
+    from ..config import config_from_dict
+
+    try:
+        return _settings(recorded["kind"], recorded["mesh_sha256"], recorded["object"], recorded["regions"],
+                         config_from_dict(recorded["config"]), recorded.get("extra", {}),
+                         recorded.get("files_sha256", {}))
+    except (KeyError, TypeError, ValueError, InputError):
+        return recorded
+
+
+def _settings(kind: str, mesh_sha256: str, object: str, regions, config, extra: dict, files_sha256: dict) -> dict:
     from ..config import config_to_dict
 
-    config = config_to_dict(job.config)
+    config = config_to_dict(config)
     for key in _EXECUTION_SETTINGS:
         config.pop(key, None)
     config["optim"].pop("checkpoint_every", None)
-    settings = {"kind": job.kind, "mesh_sha256": mesh_sha256, "object": job.object, "regions": list(job.regions),
-                "config": config}
+    settings = {"kind": kind, "mesh_sha256": mesh_sha256, "object": object, "regions": list(regions),
+                "config": config, "extra": dict(extra), "files_sha256": dict(files_sha256)}
     return json.loads(json.dumps(settings))  # as batch.json holds it (tuples become lists)
 
 

@@ -205,6 +205,46 @@ def test_a_finished_job_with_other_settings_is_refused(folder, capsys):
     assert code == 2 and "row 2: " in err and "config.optim.iterations differ" in err
 
 
+def _record_done(folder, job, settings):
+    from hl.batch.store import FORMAT
+
+    (folder / "out" / job.id).mkdir(parents=True)
+    (folder / "out" / job.id / "batch.json").write_text(json.dumps(
+        {"format": FORMAT, "status": "done", "settings": settings}))
+
+
+@pytest.mark.parametrize("precision, refused", [("fp32", False), ("auto", True)])
+def test_a_setting_the_record_predates_counts_as_what_its_runs_computed(folder, capsys, precision, refused):
+    from hl.batch.runner import _sha256
+    from hl.batch.store import job_settings
+
+    path = _write(folder, "jobs.csv", HEADER + GOOD)
+    job = load_jobs(path, _defaults("--precision", precision))[0]
+    settings = job_settings(job, _sha256(job.mesh))
+    del settings["config"]["precision"]  # written before the setting existed: those runs computed in fp32
+    del settings["config"]["field"]["width"]  # as if added later, with the default these runs had
+    del settings["extra"], settings["files_sha256"]  # not kept before: a highlight job has neither
+    _record_done(folder, job, settings)
+    code, out, err = _batch(capsys, path, "-o", folder / "out", "--precision", precision, "--dry-run")
+    if refused:  # auto may pick bf16: not what the record's run computed
+        assert code == 2 and "config.precision differ" in err and "width" not in err
+    else:
+        assert code == 0 and "1 to skip" in out, (out, err)
+
+
+def test_a_record_with_a_setting_this_version_does_not_know_is_refused(folder, capsys):
+    from hl.batch.runner import _sha256
+    from hl.batch.store import job_settings
+
+    path = _write(folder, "jobs.csv", HEADER + GOOD)
+    job = load_jobs(path, _defaults())[0]
+    settings = job_settings(job, _sha256(job.mesh))
+    settings["config"]["field"]["skips"] = True  # from a later version of hl
+    _record_done(folder, job, settings)
+    code, _, err = _batch(capsys, path, "-o", folder / "out", "--dry-run")
+    assert code == 2 and "config.field.skips differ" in err
+
+
 def test_threads_and_device_are_not_part_of_a_jobs_identity(folder):
     from hl.batch.store import differences, job_settings
 

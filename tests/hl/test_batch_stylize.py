@@ -53,3 +53,22 @@ def test_a_region_of_another_length_stops_the_batch_before_anything_runs(inputs,
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "row 2" in err[0] and "has 10 values but the mesh has 162 vertices" in err[0]
     assert not root.exists()
+
+
+
+def test_a_finished_stylize_job_whose_prompt_or_region_changed_is_not_skipped(inputs, tmp_path, capsys):
+    root, region = tmp_path / "out", tmp_path / "top.npy"
+    np.save(region, np.load(inputs / "top.npy"))
+    (tmp_path / "a.csv").write_text(f"id,mesh,prompt,within,preset\nball,{inputs / 'ball.obj'},a ball made of wood,"
+                                    f"{region},fast\n")
+    assert hl_main(["batch", str(tmp_path / "a.csv"), "-o", str(root), "--workers", "1", *TINY]) == 0
+    capsys.readouterr()
+    assert hl_main(["batch", str(tmp_path / "a.csv"), "-o", str(root), "--dry-run", *TINY]) == 0
+    assert "1 to skip" in capsys.readouterr().out
+    changed = tmp_path / "b.csv"  # the same id, another prompt
+    changed.write_text((tmp_path / "a.csv").read_text().replace("wood", "moss"))
+    assert hl_main(["batch", str(changed), "-o", str(root), "--dry-run", *TINY]) == 2
+    assert "(extra.prompt differ)" in capsys.readouterr().err
+    np.save(region, 1 - np.load(inputs / "top.npy"))  # the same row, another region in the same file
+    assert hl_main(["batch", str(tmp_path / "a.csv"), "-o", str(root), "--dry-run", *TINY]) == 2
+    assert "(files_sha256.within.npy differ)" in capsys.readouterr().err
