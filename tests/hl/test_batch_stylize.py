@@ -55,7 +55,6 @@ def test_a_region_of_another_length_stops_the_batch_before_anything_runs(inputs,
     assert not root.exists()
 
 
-
 def test_a_finished_stylize_job_whose_prompt_or_region_changed_is_not_skipped(inputs, tmp_path, capsys):
     root, region = tmp_path / "out", tmp_path / "top.npy"
     np.save(region, np.load(inputs / "top.npy"))
