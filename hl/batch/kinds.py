@@ -106,6 +106,10 @@ class JobKind:
     files : callable(Job) -> dict of str -> bytes, optional
         Driver: files of the driver's machine the job needs besides its mesh (no shared
         file system), handed to the worker as ``Work.extra_files``.
+    file_settings : tuple of str
+        Keys of ``Job.extra`` that name such a file (a stylize job's ``within``). A job's
+        identity keeps the file's SHA-256, not its path, as it keeps the mesh's: moving
+        the file does not make a finished job "made with other settings".
     """
 
     name: str
@@ -116,6 +120,7 @@ class JobKind:
     check: Callable[["Job"], None] = _no_check
     labelling: Callable[[Path], tuple] | None = None
     files: Callable[["Job"], dict] | None = None
+    file_settings: tuple[str, ...] = ()
 
 
 @lru_cache(maxsize=1)

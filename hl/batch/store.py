@@ -45,8 +45,8 @@ def job_settings(job, mesh_sha256: str) -> dict:
 
     Kind, mesh bytes (SHA-256), object and regions, the configuration (not threads,
     device or checkpoint interval), the kind's own settings (a stylize job's prompt,
-    preset, iterations and ``within``) and the SHA-256 of each file the kind hands the
-    worker besides the mesh (``within``'s region).
+    preset and iterations) and the SHA-256 of each file the kind hands the worker
+    besides the mesh (``within``'s region; like the mesh's, its path does not count).
     """
     from .kinds import get_kind
 
@@ -79,7 +79,10 @@ def recorded_settings(recorded: dict) -> dict:
 
 def _settings(kind: str, mesh_sha256: str, object: str, regions, config, extra: dict, files_sha256: dict) -> dict:
     from ..config import config_to_dict
+    from .kinds import get_kind
 
+    # a file's path goes; its bytes count through files_sha256 (records that kept the path read the same)
+    extra = {k: v for k, v in extra.items() if k not in get_kind(kind).file_settings}
     config = config_to_dict(config)
     for key in _EXECUTION_SETTINGS:
         config.pop(key, None)

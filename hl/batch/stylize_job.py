@@ -124,4 +124,5 @@ STYLIZE = JobKind(
     probabilities=lambda run_dir: {},
     check=_check,
     files=_files,
+    file_settings=("within",),
 )

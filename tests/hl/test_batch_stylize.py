@@ -2,6 +2,7 @@
 
 import csv
 import json
+import shutil
 
 import numpy as np
 import pytest
@@ -55,7 +56,7 @@ def test_a_region_of_another_length_stops_the_batch_before_anything_runs(inputs,
     assert not root.exists()
 
 
-def test_a_finished_stylize_job_whose_prompt_or_region_changed_is_not_skipped(inputs, tmp_path, capsys):
+def test_a_finished_stylize_job_runs_again_when_its_prompt_or_region_changes_not_when_the_region_moves(inputs, tmp_path, capsys):
     root, region = tmp_path / "out", tmp_path / "top.npy"
     np.save(region, np.load(inputs / "top.npy"))
     (tmp_path / "a.csv").write_text(f"id,mesh,prompt,within,preset\nball,{inputs / 'ball.obj'},a ball made of wood,"
@@ -68,6 +69,17 @@ def test_a_finished_stylize_job_whose_prompt_or_region_changed_is_not_skipped(in
     changed.write_text((tmp_path / "a.csv").read_text().replace("wood", "moss"))
     assert hl_main(["batch", str(changed), "-o", str(root), "--dry-run", *TINY]) == 2
     assert "(extra.prompt differ)" in capsys.readouterr().err
+    moved = tmp_path / "regions" / "top.npy"  # the same region in another file: the same job, as for a moved mesh
+    moved.parent.mkdir()
+    shutil.copy(region, moved)
+    (tmp_path / "c.csv").write_text((tmp_path / "a.csv").read_text().replace(str(region), str(moved)))
+    assert hl_main(["batch", str(tmp_path / "c.csv"), "-o", str(root), "--dry-run", *TINY]) == 0
+    assert "1 to skip" in capsys.readouterr().out
+    record = json.loads((root / "ball" / "batch.json").read_text())
+    record["settings"]["extra"]["within"] = str(region)  # records of stop 33 kept the path as well
+    (root / "ball" / "batch.json").write_text(json.dumps(record))
+    assert hl_main(["batch", str(tmp_path / "c.csv"), "-o", str(root), "--dry-run", *TINY]) == 0
+    assert "1 to skip" in capsys.readouterr().out
     np.save(region, 1 - np.load(inputs / "top.npy"))  # the same row, another region in the same file
     assert hl_main(["batch", str(tmp_path / "a.csv"), "-o", str(root), "--dry-run", *TINY]) == 2
     assert "(files_sha256.within.npy differ)" in capsys.readouterr().err
