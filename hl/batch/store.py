@@ -88,7 +88,7 @@ def _settings(kind: str, mesh_sha256: str, object: str, regions, config, extra: 
         config.pop(key, None)
     config["optim"].pop("checkpoint_every", None)
     settings = {"kind": kind, "mesh_sha256": mesh_sha256, "object": object, "regions": list(regions),
-                "config": config, "extra": dict(extra), "files_sha256": dict(files_sha256)}
+                "config": config, "extra": extra, "files_sha256": dict(files_sha256)}
     return json.loads(json.dumps(settings))  # as batch.json holds it (tuples become lists)
 
 

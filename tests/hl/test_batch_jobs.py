@@ -190,27 +190,25 @@ def test_root_folders_not_made_by_hl_batch_are_refused(folder, capsys):
     assert (folder / "out" / "ball-top" / "mine.txt").read_text() == "a user's file"
 
 
-def test_a_finished_job_with_other_settings_is_refused(folder, capsys):
-    from hl.batch.runner import _sha256
-    from hl.batch.store import FORMAT, job_settings
-
-    path = _write(folder, "jobs.csv", "mesh,object,region,iterations\n" + GOOD.strip() + ",5\n")
-    job = load_jobs(path, _defaults())[0]
-    settings = job_settings(job, _sha256(job.mesh))
-    settings["config"]["optim"]["iterations"] = 4  # as if made by an earlier JOBS row
-    (folder / "out" / job.id).mkdir(parents=True)
-    (folder / "out" / job.id / "batch.json").write_text(json.dumps(
-        {"format": FORMAT, "status": "done", "settings": settings}))
-    code, _, err = _batch(capsys, path, "-o", folder / "out", "--dry-run")
-    assert code == 2 and "row 2: " in err and "config.optim.iterations differ" in err
-
-
 def _record_done(folder, job, settings):
     from hl.batch.store import FORMAT
 
     (folder / "out" / job.id).mkdir(parents=True)
     (folder / "out" / job.id / "batch.json").write_text(json.dumps(
         {"format": FORMAT, "status": "done", "settings": settings}))
+
+
+def test_a_finished_job_with_other_settings_is_refused(folder, capsys):
+    from hl.batch.runner import _sha256
+    from hl.batch.store import job_settings
+
+    path = _write(folder, "jobs.csv", "mesh,object,region,iterations\n" + GOOD.strip() + ",5\n")
+    job = load_jobs(path, _defaults())[0]
+    settings = job_settings(job, _sha256(job.mesh))
+    settings["config"]["optim"]["iterations"] = 4  # as if made by an earlier JOBS row
+    _record_done(folder, job, settings)
+    code, _, err = _batch(capsys, path, "-o", folder / "out", "--dry-run")
+    assert code == 2 and "row 2: " in err and "config.optim.iterations differ" in err
 
 
 @pytest.mark.parametrize("precision, refused", [("fp32", False), ("auto", True)])
