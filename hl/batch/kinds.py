@@ -106,6 +106,10 @@ class JobKind:
     files : callable(Job) -> dict of str -> bytes, optional
         Driver: files of the driver's machine the job needs besides its mesh (no shared
         file system), handed to the worker as ``Work.extra_files``.
+    files_sha256 : callable(Job) -> dict of str -> str, optional
+        Driver: the SHA-256 (hex) of each of those files, for the job's identity; a kind
+        that knows them without building the bytes again gives them here (default: hash
+        what ``files`` returns).
     file_settings : tuple of str
         Keys of ``Job.extra`` that name such a file (a stylize job's ``within``). A job's
         identity keeps the file's SHA-256, not its path, as it keeps the mesh's: moving
@@ -120,6 +124,7 @@ class JobKind:
     check: Callable[["Job"], None] = _no_check
     labelling: Callable[[Path], tuple] | None = None
     files: Callable[["Job"], dict] | None = None
+    files_sha256: Callable[["Job"], dict] | None = None
     file_settings: tuple[str, ...] = ()
 
 

@@ -182,7 +182,7 @@ def score(job, folder: Path) -> dict:
     kind = get_kind(job.kind)
     scores = {"truth": str(job.truth), "truth_labels": list(job.truth_labels)}
     try:
-        F = load_mesh(job.mesh).F
+        F = load_mesh(job.mesh, report=False).F  # its notes are in the job's log
         labels = read_labels(job.truth)
         maps = kind.probabilities(folder)
         labelling = kind.labelling(folder) if kind.labelling is not None else None

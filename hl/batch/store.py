@@ -51,9 +51,12 @@ def job_settings(job, mesh_sha256: str) -> dict:
     from .kinds import get_kind
 
     kind = get_kind(job.kind)
-    files = kind.files(job) if kind.files is not None else {}
-    return _settings(job.kind, mesh_sha256, job.object, job.regions, job.config, job.extra,
-                     {name: hashlib.sha256(data).hexdigest() for name, data in files.items()})
+    if kind.files_sha256 is not None:
+        files_sha256 = kind.files_sha256(job)
+    else:
+        files = kind.files(job) if kind.files is not None else {}
+        files_sha256 = {name: hashlib.sha256(data).hexdigest() for name, data in files.items()}
+    return _settings(job.kind, mesh_sha256, job.object, job.regions, job.config, job.extra, files_sha256)
 
 
 def recorded_settings(recorded: dict) -> dict:

@@ -14,8 +14,10 @@ driver's machine, so ``hl stylize --resume ROOT/<id>`` works there too.
 
 from __future__ import annotations
 
+import hashlib
 import io
 import shutil
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
@@ -28,16 +30,55 @@ from .kinds import JobKind, Work
 WITHIN_FILE = "within.npy"
 
 
-def _region(job) -> np.ndarray | None:
-    """The job's region p (n,) float32 for its mesh, or None (checked: a foreign run is refused)."""
+#: What a run directory's region is read from besides the mesh (see :func:`hl.stylize.within.run_probabilities`).
+_RUN_REGION_FILES = ("run.json", "probabilities.npy", "highlight.ply")
+
+
+def _stamps(*paths: Path) -> tuple:
+    """(path, size, mtime, inode) of each file, (path,) where there is none: a change means read it again."""
+    out = []
+    for path in paths:
+        try:
+            st = path.stat()
+            out.append((str(path), st.st_size, st.st_mtime_ns, st.st_ino))
+        except OSError:
+            out.append((str(path),))
+    return tuple(out)
+
+
+def _region_key(job) -> tuple | None:
+    """The job's mesh and region files with their stamps, or None (no ``within``)."""
     within = job.extra.get("within")
     if within is None:
         return None
+    within = Path(within)
+    read = [within / name for name in _RUN_REGION_FILES] if within.is_dir() else [within]
+    return str(job.mesh), str(within), _stamps(Path(job.mesh), *read)
+
+
+# The driver asks for a job's region three times (checking the row, the job's identity, its payload)
+# and a batch's rows often share a mesh or a region: each is read once while its files stay the same.
+@lru_cache(maxsize=1)
+def _mesh(path: str, stamps: tuple):
     from ..mesh import load_mesh
+
+    return load_mesh(path, report=False)  # its notes go to the job's log, from the worker's own read
+
+
+@lru_cache(maxsize=8)
+def _region_file(mesh: str, within: str, stamps: tuple) -> bytes:
+    """The region's p (n,) float32 as ``.npy`` bytes, checked against the mesh (a foreign run is refused)."""
     from ..stylize.within import resolve_within
 
-    p, _ = resolve_within(Path(within), load_mesh(job.mesh))
-    return p
+    p, _ = resolve_within(Path(within), _mesh(mesh, stamps[:1]))
+    buffer = io.BytesIO()
+    np.save(buffer, p, allow_pickle=False)
+    return buffer.getvalue()
+
+
+@lru_cache(maxsize=None)
+def _region_sha256(mesh: str, within: str, stamps: tuple) -> str:
+    return hashlib.sha256(_region_file(mesh, within, stamps)).hexdigest()
 
 
 def _check(job) -> None:
@@ -46,16 +87,17 @@ def _check(job) -> None:
     if job.extra.get("preset") not in STYLE_PRESETS:
         raise InputError(f"preset '{job.extra.get('preset')}': a stylize job's preset is one of "
                          f"{', '.join(STYLE_PRESETS)}")
-    _region(job)
+    _file_sha256(job)
 
 
 def _files(job) -> dict:
-    p = _region(job)
-    if p is None:
-        return {}
-    buffer = io.BytesIO()
-    np.save(buffer, p, allow_pickle=False)
-    return {WITHIN_FILE: buffer.getvalue()}
+    key = _region_key(job)
+    return {} if key is None else {WITHIN_FILE: _region_file(*key)}
+
+
+def _file_sha256(job) -> dict:
+    key = _region_key(job)
+    return {} if key is None else {WITHIN_FILE: _region_sha256(*key)}
 
 
 def style_config(work: Work):
@@ -109,7 +151,7 @@ def _summary(run_dir: Path) -> dict:
     if (run_dir / "displacement.npy").is_file() and (run_dir / "styled.ply").is_file():
         from ..mesh import load_mesh
 
-        V = load_mesh(run_dir / "styled.ply").V
+        V = load_mesh(run_dir / "styled.ply", report=False).V  # the input's notes, said in the job's log
         diag = float(np.linalg.norm(np.ptp(V, axis=0)))
         d = np.load(run_dir / "displacement.npy")
         summary["max_displacement"] = float(np.abs(d).max() / diag) if diag > 0 and len(d) else 0.0
@@ -124,5 +166,6 @@ STYLIZE = JobKind(
     probabilities=lambda run_dir: {},
     check=_check,
     files=_files,
+    files_sha256=_file_sha256,
     file_settings=("within",),
 )
