@@ -1,7 +1,9 @@
 """`hl batch` runs stylize jobs (rows with a prompt, optionally within a region) as `hl stylize` does."""
 
 import csv
+import io
 import json
+import os
 import shutil
 
 import numpy as np
@@ -83,3 +85,62 @@ def test_a_finished_stylize_job_runs_again_when_its_prompt_or_region_changes_not
     np.save(region, 1 - np.load(inputs / "top.npy"))  # the same row, another region in the same file
     assert hl_main(["batch", str(tmp_path / "a.csv"), "-o", str(root), "--dry-run", *TINY]) == 2
     assert "(files_sha256.within.npy differ)" in capsys.readouterr().err
+
+
+def test_rows_that_share_a_mesh_and_region_read_them_once_and_a_rewritten_region_again(inputs, tmp_path, monkeypatch):
+    import hl.mesh
+    import hl.stylize.within
+    from hl.batch.kinds import get_kind
+    from hl.batch.store import job_settings
+    from hl.batch.jobs import load_jobs
+
+    reads = {"mesh": 0, "region": 0}
+    load_mesh, resolve_within = hl.mesh.load_mesh, hl.stylize.within.resolve_within
+
+    def counting_load_mesh(*args, **kwargs):
+        reads["mesh"] += 1
+        return load_mesh(*args, **kwargs)
+
+    def counting_resolve_within(*args, **kwargs):
+        reads["region"] += 1
+        return resolve_within(*args, **kwargs)
+
+    monkeypatch.setattr(hl.mesh, "load_mesh", counting_load_mesh)
+    monkeypatch.setattr(hl.stylize.within, "resolve_within", counting_resolve_within)
+    shutil.copy(inputs / "ball.obj", tmp_path / "ball.obj")
+    top = np.load(inputs / "top.npy")
+    np.save(tmp_path / "top.npy", top)
+    (tmp_path / "jobs.csv").write_text("id,mesh,prompt,within\n" + "".join(
+        f"j{i},ball.obj,a ball made of style {i},top.npy\n" for i in range(3)))
+    kind = get_kind("stylize")
+    jobs = load_jobs(tmp_path / "jobs.csv")
+    settings = [job_settings(job, "sha") for job in jobs]
+    files = [kind.files(job)["within.npy"] for job in jobs]
+    assert reads == {"mesh": 1, "region": 1}
+    assert np.array_equal(np.load(io.BytesIO(files[0])), top) and len(set(files)) == 1
+    assert len({json.dumps(s["files_sha256"]) for s in settings}) == 1
+
+    np.save(tmp_path / "top.npy", 1 - top)  # the same file, the same size, other values
+    stat = (tmp_path / "top.npy").stat()
+    os.utime(tmp_path / "top.npy", ns=(stat.st_atime_ns, stat.st_mtime_ns + 1_000_000))  # past a coarse clock's tick
+    again = load_jobs(tmp_path / "jobs.csv")[0]
+    assert np.array_equal(np.load(io.BytesIO(kind.files(again)["within.npy"])), 1 - top)
+    assert job_settings(again, "sha")["files_sha256"] != settings[0]["files_sha256"]
+    assert reads == {"mesh": 1, "region": 2}  # the mesh did not change
+
+
+def test_the_driver_does_not_repeat_a_meshs_notes_the_jobs_log_has_them(inputs, tmp_path, capfd):
+    ball = trimesh.load(inputs / "ball.obj", process=False)
+    noted = tmp_path / "noted.obj"  # one vertex that no face uses: load_mesh notes it
+    noted.write_text("".join(f"v {x} {y} {z}\n" for x, y, z in [*ball.vertices, (5.0, 5.0, 5.0)])
+                     + "".join(f"f {a} {b} {c}\n" for a, b, c in ball.faces + 1))
+    np.save(tmp_path / "all.npy", np.ones(len(ball.vertices) + 1, np.float32))
+    (tmp_path / "jobs.csv").write_text("id,mesh,prompt,within,preset\n"
+                                       "a,noted.obj,a ball made of wood,all.npy,fast\n"
+                                       "b,noted.obj,a ball made of moss,all.npy,fast\n")
+    root = tmp_path / "out"
+    capfd.readouterr()
+    assert hl_main(["batch", str(tmp_path / "jobs.csv"), "-o", str(root), "--workers", "1", *TINY]) == 0
+    assert "used by no face" not in capfd.readouterr().err
+    for job in ("a", "b"):
+        assert (root / job / "batch.log").read_text().count("1 vertex used by no face") == 1, job
