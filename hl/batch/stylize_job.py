@@ -78,6 +78,7 @@ def _region_file(mesh: str, within: str, stamps: tuple) -> bytes:
 
 @lru_cache(maxsize=None)
 def _region_sha256(mesh: str, within: str, stamps: tuple) -> str:
+    """Hex SHA-256 of :func:`_region_file`'s bytes (kept for every region: a job's identity needs only this)."""
     return hashlib.sha256(_region_file(mesh, within, stamps)).hexdigest()
 
 
@@ -87,7 +88,7 @@ def _check(job) -> None:
     if job.extra.get("preset") not in STYLE_PRESETS:
         raise InputError(f"preset '{job.extra.get('preset')}': a stylize job's preset is one of "
                          f"{', '.join(STYLE_PRESETS)}")
-    _file_sha256(job)
+    _files_sha256(job)
 
 
 def _files(job) -> dict:
@@ -95,7 +96,7 @@ def _files(job) -> dict:
     return {} if key is None else {WITHIN_FILE: _region_file(*key)}
 
 
-def _file_sha256(job) -> dict:
+def _files_sha256(job) -> dict:
     key = _region_key(job)
     return {} if key is None else {WITHIN_FILE: _region_sha256(*key)}
 
@@ -166,6 +167,6 @@ STYLIZE = JobKind(
     probabilities=lambda run_dir: {},
     check=_check,
     files=_files,
-    files_sha256=_file_sha256,
+    files_sha256=_files_sha256,
     file_settings=("within",),
 )
