@@ -38,26 +38,16 @@ import argparse
 import json
 import os
 import statistics
-import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).parent))
 
-from common import bumpy_sphere, print_table  # noqa: E402
+from common import bumpy_sphere, print_table, timed_command  # noqa: E402
 
 HL = [sys.executable, "-m", "hl.cli"]
 REGIONS = ["top", "bottom", "left side", "right side", "front", "back", "middle", "tip"]
-
-
-def _timed(command: list, env: dict) -> float:
-    start = time.perf_counter()
-    done = subprocess.run(command, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-    if done.returncode != 0:
-        sys.exit(f"failed ({done.returncode}): {' '.join(command)}\n{done.stderr[-2000:]}")
-    return time.perf_counter() - start
 
 
 def _records(root: Path, ids) -> list[dict]:
@@ -102,7 +92,7 @@ def main() -> None:
             if name not in wanted and not (name == "local w1" and "sequential" in wanted):
                 continue
             root = tmp / name.replace(" ", "_")
-            wall = _timed([*HL, "batch", str(tmp / "jobs.csv"), "-o", str(root), *extra, *common], env)
+            wall = timed_command([*HL, "batch", str(tmp / "jobs.csv"), "-o", str(root), *extra, *common], env)
             records = _records(root, ids)
             job_s = statistics.median(r["seconds"] for r in records)
             overhead = statistics.median(r["overhead"] for r in records)
@@ -117,7 +107,7 @@ def main() -> None:
                          "MB/job": _megabytes(root / ids[0]) + (tmp / "blob.obj").stat().st_size / 1e6})
         if "sequential" in wanted:
             (tmp / "seq").mkdir()
-            walls = [_timed([*HL, "highlight", str(tmp / "blob.obj"), "--object", "blob", "--region", r, "--seed",
+            walls = [timed_command([*HL, "highlight", str(tmp / "blob.obj"), "--object", "blob", "--region", r, "--seed",
                              str(k), "--threads", str(cores), "-o", str(tmp / "seq" / i), *common], env)
                      for k, (i, r) in enumerate(zip(ids, regions))]
             wall = sum(walls)

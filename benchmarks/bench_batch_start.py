@@ -37,14 +37,13 @@ import statistics
 import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).parent))
 
-from common import bumpy_sphere, print_table  # noqa: E402
+from common import bumpy_sphere, print_table, timed_command  # noqa: E402
 
 CASES = ("one region", "N regions", "N meshes", "N runs")
 
@@ -86,9 +85,7 @@ def _highlight_run(folder: Path, mesh: Path) -> Path:
     command = [sys.executable, "-m", "hl.cli", "highlight", str(mesh), "--object", "ball", "--region", "top",
                "--clip", "hl-tiny:random", "--iterations", "2", "--bank-size", "4", "--no-progress",
                "--device", "cpu", "-o", str(run)]
-    done = subprocess.run(command, cwd=folder, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-    if done.returncode != 0:
-        sys.exit(f"could not make the highlight run ({done.returncode}):\n{done.stderr[-2000:]}")
+    timed_command(command, cwd=folder)
     return run
 
 
@@ -98,7 +95,7 @@ def build_case(folder: Path, case: str, jobs: int, mesh: Path, n_vertices: int, 
     rng = np.random.default_rng(0)
     rows = []
     for i in range(jobs):
-        row_mesh, within = mesh, None
+        row_mesh = mesh
         if case == "N meshes":
             row_mesh = folder / f"mesh-{i}{mesh.suffix}"
             shutil.copy(mesh, row_mesh)
@@ -122,11 +119,7 @@ def measure(jobs_file: Path, repeats: int) -> dict:
         root = jobs_file.parent / f"root-{r}"
         command = [sys.executable, "-m", "hl.cli", "batch", str(jobs_file), "-o", str(root), "--dry-run",
                    "--clip", "hl-tiny:random", "--device", "cpu"]
-        start = time.perf_counter()
-        done = subprocess.run(command, cwd=jobs_file.parent, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-        walls.append(time.perf_counter() - start)
-        if done.returncode != 0:
-            sys.exit(f"hl batch --dry-run failed ({done.returncode}):\n{done.stderr[-2000:]}")
+        walls.append(timed_command(command, cwd=jobs_file.parent))
         out = subprocess.run([sys.executable, "-c", _PASSES, str(jobs_file), str(root)],
                              cwd=jobs_file.parent, capture_output=True, text=True)
         if out.returncode != 0:

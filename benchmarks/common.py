@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import gzip
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -81,6 +83,15 @@ def paired_times(a, b, repeats: int, warmup: int = 2, sync=None) -> tuple[list[f
         a(), b()
     pairs = [(clock(a), clock(b)) for _ in range(repeats)]
     return [p[0] for p in pairs], [p[1] for p in pairs]
+
+
+def timed_command(command: list, env: dict | None = None, cwd=None) -> float:
+    """Wall seconds of one command from start to exit; a failing command stops the benchmark with its stderr."""
+    start = time.perf_counter()
+    done = subprocess.run(command, env=env, cwd=cwd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    if done.returncode != 0:
+        sys.exit(f"failed ({done.returncode}): {' '.join(map(str, command))}\n{done.stderr[-2000:]}")
+    return time.perf_counter() - start
 
 
 def print_table(rows: list[dict], title: str = "") -> None:
