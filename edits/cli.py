@@ -23,6 +23,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Sequence
 
+from hl.cli_common import add_version_option
 from hl.errors import InputError
 
 from .plugin import EditPlugin, discover, get_plugin
@@ -126,6 +127,7 @@ def _top_parser() -> tuple[_Parser, list[str]]:
                      epilog=EPILOG,
                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--list", action="store_true", help="list the available operations and exit")
+    add_version_option(parser)
     return parser, _add_common(parser)
 
 

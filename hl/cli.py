@@ -18,10 +18,11 @@ def _example_mesh(name: str) -> Path:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from .cli_common import ArgumentParser
+    from .cli_common import ArgumentParser, add_version_option
     from .cli_options import add_highlight_options
 
     parser = ArgumentParser(prog=PROG, description="Localise regions on 3D meshes from text (3D Highlighter).")
+    add_version_option(parser)
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     h = sub.add_parser("highlight", help="optimise a highlight field for a text prompt",

@@ -54,6 +54,14 @@ class ArgumentParser(argparse.ArgumentParser):
         raise InputError(f"{message} (see {self.prog} --help)")
 
 
+def add_version_option(parser: argparse.ArgumentParser) -> None:
+    """``--version``: print ``PROG VERSION`` (the installed hl's) and exit 0."""
+    from . import __version__
+
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}",
+                        help="print the version and exit")
+
+
 def _argparse_error(self, message):
     raise InputError(f"{message} (see {self.prog} --help)")
 

@@ -27,6 +27,7 @@ PROG = "hl-segment"
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from hl.cli_common import add_version_option
     from hl.cli_options import add_highlight_options
 
     from .graph import CONVEX_WEIGHT
@@ -40,6 +41,7 @@ def build_parser() -> argparse.ArgumentParser:
         epilog="Outputs in OUT_DIR: labels.npy (int64 per face), vertex_labels.npy, labels.json (id -> name, "
                "area shares, energies), segmentation.ply (face colours), parts/<name>.ply, "
                "renders/segmentation.png; with --regions also runs/<name>/ (reuse with --runs).")
+    add_version_option(parser)
     parser.add_argument("mesh", metavar="MESH", help="input mesh (OBJ, OFF, PLY, STL, GLB)")
     source = parser.add_argument_group("class probabilities (one of)")
     one = source.add_mutually_exclusive_group(required=True)
