@@ -19,7 +19,7 @@ preparing the folder (:func:`prepare_run_dir`), recording the start
       loss.png                 CLIP similarity (or target loss) over iterations
       log.csv                  one row per iteration
       config.json              the fully resolved HighlightConfig
-      run.json                 kind, input mesh (path, sha256), status, iterations done
+      run.json                 kind, input mesh (path, sha256), status, iterations done, versions
       checkpoint.safetensors   resumable optimisation state
 
 A stylize run's result files are listed in :mod:`hl.stylize.outputs`.
@@ -32,8 +32,11 @@ import dataclasses
 import hashlib
 import io
 import json
+import logging
 import math
 import os
+import platform
+from importlib import metadata
 from pathlib import Path
 
 import numpy as np
@@ -55,6 +58,10 @@ OUTPUT_FILES = RUN_FILES + ("checkpoint.safetensors", "log.csv", "loss.png", "re
                             "renders/progress.png")
 #: ``run.json``'s ``kind`` of each optimisation (a record without one is a highlight, as written before kinds).
 KINDS = ("highlight", "stylize")
+#: Distributions whose versions ``run.json`` records: the same seed repeats bit for bit only under the same ones.
+VERSIONED = ("torch", "open_clip_torch", "numpy")
+
+log = logging.getLogger("hl")
 
 
 def prepare_run_dir(run_dir: str | os.PathLike, overwrite: bool = False, create: bool = True) -> Path:
@@ -103,6 +110,32 @@ def _check_not_an_output(run_dir: Path, mesh: Path | None, outputs=OUTPUT_FILES)
                              f"written over; copy it elsewhere or choose another run directory")
 
 
+def software_versions() -> dict:
+    """{"python", "hl", and each of :data:`VERSIONED`: version string, or None where not installed}."""
+    from . import __version__
+
+    versions = {"python": platform.python_version(), "hl": __version__}
+    for name in VERSIONED:
+        try:
+            versions[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            versions[name] = None
+    return versions
+
+
+def _warn_if_versions_changed(run_dir: Path, record: dict) -> None:
+    """One warning line when a run continues under other software than it started with."""
+    started = record.get("versions")
+    if not isinstance(started, dict):
+        return  # written before run.json recorded versions
+    now = software_versions()
+    changed = [f"{name} {started.get(name)} -> {now[name]}" for name in now
+               if name in started and started[name] != now[name]]
+    if changed:
+        log.warning("%s started under other software (%s): the result will not repeat an uninterrupted run "
+                    "bit for bit", run_dir, ", ".join(changed))
+
+
 def write_run_start(run_dir: str | os.PathLike, highlighter, extra: dict | None = None, kind: str = "highlight",
                     outputs=OUTPUT_FILES) -> None:
     """Record the resolved config and the input mesh before optimising (what ``--resume`` needs).
@@ -126,7 +159,7 @@ def write_run_start(run_dir: str | os.PathLike, highlighter, extra: dict | None 
     record = {"kind": kind, "mesh": str(Path(source).resolve()) if source else None,
               "mesh_sha256": _sha256(Path(source)) if source else None,
               "n_vertices": highlighter.mesh.n_vertices, "n_faces": highlighter.mesh.n_faces,
-              "status": "running", "iterations_done": 0, **(extra or {})}
+              "status": "running", "iterations_done": 0, "versions": software_versions(), **(extra or {})}
     write_text_atomic(run_dir / "run.json", json.dumps(record, indent=2))
 
 
@@ -184,6 +217,7 @@ def read_run_start(run_dir: str | os.PathLike, kind: str = "highlight", outputs=
         raise InputError(f"{run_dir}: its input mesh {mesh} changed since the run started")
     _check_not_an_output(run_dir, mesh, outputs)
     read_checkpoint_meta(run_dir / CHECKPOINT_FILE)  # a missing or damaged checkpoint stops here, early
+    _warn_if_versions_changed(run_dir, record)
     return config, mesh
 
 
