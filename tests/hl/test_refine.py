@@ -279,14 +279,15 @@ def grown_run(capsule, tmp_path_factory):
     """A run fitted (TargetGuidance) to a WRONG region: the top of the cap (z > 0.78) grown down to z > 0.63.
 
     (The capsule's cylinder has no vertices between its two end rings at z = +-0.6, so the band
-    lies on the hemisphere: up to three rings of 24 vertices. The short fit gets one ring with 2 torch
-    threads and all three with 1; the fit pins 1, since the count is process-wide and earlier tests
-    leave it at either.)
+    lies on the hemisphere: three rings of 24 vertices. A fit of 150 steps stops short of them, by how
+    much depending on the CPU and the thread count (on a Zen 4 it kept only 28% of the top itself);
+    400 steps reach the target exactly with 1 or 2 threads. It pins 1 thread all the same, since the
+    count is process-wide and earlier tests leave it at either.)
     """
     V, F, _ = capsule
     config = hl.preset("paper", object="capsule", region="top")
     config.up = "z"
-    config.optim.iterations, config.optim.lr = 150, 2e-3
+    config.optim.iterations, config.optim.lr = 400, 2e-3
     config.views.bank_size, config.views.primary_view, config.render.resolution = 16, (0.0, 0.0), 64
     config.threads = 1  # (the refinements of this run inherit it)
     run_dir = tmp_path_factory.mktemp("runs") / "capsule-grown"
@@ -298,7 +299,7 @@ def grown_run(capsule, tmp_path_factory):
 def test_a_click_just_outside_the_true_edge_is_obeyed_and_keeps_the_part(capsule, grown_run):
     V, F, _ = capsule
     truth, start = V[:, 2] > 0.78, hl.load_run(grown_run).mask
-    assert np.all(start[truth]) and (start & ~truth).sum() >= 20  # the whole top and a band below it (1-3 rings)
+    assert np.all(start[truth]) and (start & ~truth).sum() >= 20  # the whole top and a band below it (3 rings of 24)
     spill = np.flatnonzero(start & ~truth)
     click = int(spill[np.argmax(V[spill, 2])])  # the wrong vertex nearest the true edge (z = 0.78)
     result = hl.refine(grown_run, exclude=[click], guidance="none", progress=False, reach=0.5)
