@@ -5,7 +5,10 @@ The part is timed in CPU time of the calling thread (``time.thread_time``) with 
 inside the loop's deterministic context. CPU time hardly moves when other jobs share the
 machine, which wall time does. The CLIP is the tiny random one, so the whole step is
 mostly overhead. The table ends with the sum of the parts and the measured overhead
-(step - bare CLIP), so a remainder shows what no part explains.
+(step - bare CLIP), so a remainder shows what no part explains, and with the floor under the
+field: the operations of its matrix products and the time they take at the rate of a large
+fp32 product on this CPU (the best of three :func:`common.speed_probe` calls, with the same
+threads); no fp32 field can cost less.
 
 With ``--threads N`` (N > 1) torch runs N threads and every figure is wall time instead
 (the calling thread's CPU time misses the pool's work): whether the parts still add up to
@@ -27,7 +30,19 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).parent))
 
-from common import bumpy_sphere, print_table  # noqa: E402
+from common import bumpy_sphere, print_table, speed_probe  # noqa: E402
+
+
+def field_product_flops(mlp, n_points: int) -> float:
+    """Floating-point operations of the field's matrix products, forward + backward, at ``n_points``.
+
+    Each Linear layer (in, out) costs 2 n in out forward and as much for its weight gradient; every
+    layer but the first also passes a gradient to its input (the positions need none).
+    """
+    import torch
+
+    linears = [m for m in mlp.modules() if isinstance(m, torch.nn.Linear)]
+    return sum(2 * n_points * m.in_features * m.out_features * (2 if i == 0 else 3) for i, m in enumerate(linears))
 
 
 def parts(n_faces: int, repeats: int, clip_spec: str, precision: str = "fp32", threads: int = 1) -> dict:
@@ -89,6 +104,12 @@ def parts(n_faces: int, repeats: int, clip_spec: str, precision: str = "fp32", t
         row = {"faces": h.mesh.n_faces, "CLIP precision": precision, "field pts": len(union), "pixels": sum(len(v.pixels) for v in views)}
         row.update({f"{k} (ms)": cpu_ms(fn) for k, fn in work.items()})
         row["sum of parts (ms)"] = sum(row[f"{k} (ms)"] for k in work)
+        # the floor under the field: its products at the rate of a large fp32 product on this CPU
+        flops, size, count = field_product_flops(mlp, len(union)), 1024, 20
+        rate = 2 * size ** 3 * count / min(speed_probe(count, size) for _ in range(3))
+        row["field products (GFLOP)"] = flops / 1e9
+        row["CPU fp32 rate (GFLOP/s)"] = rate / 1e9
+        row["field products at that rate (ms)"] = 1000 * flops / rate
         pairs = []
         for _ in range(repeats):
             start = clock()
