@@ -17,6 +17,7 @@ the overhead with a thread pool, or leave a remainder that only the whole step s
     python benchmarks/bench_overhead.py                      # 50k faces
     python benchmarks/bench_overhead.py --faces 5000 1000000 --repeats 20
     python benchmarks/bench_overhead.py --threads 2          # wall time, 2 torch threads
+    python benchmarks/bench_overhead.py --threads 2 --precision bf16 --field-precision bf16-hidden   # a bf16 field
     PYTHONPATH=/path/to/other/checkout python benchmarks/bench_overhead.py   # the same against another commit
 """
 
@@ -45,7 +46,8 @@ def field_product_flops(mlp, n_points: int) -> float:
     return sum(2 * n_points * m.in_features * m.out_features * (2 if i == 0 else 3) for i, m in enumerate(linears))
 
 
-def parts(n_faces: int, repeats: int, clip_spec: str, precision: str = "fp32", threads: int = 1) -> dict:
+def parts(n_faces: int, repeats: int, clip_spec: str, precision: str = "fp32", threads: int = 1,
+          field_precision: str = "fp32") -> dict:
     import torch
 
     import hl
@@ -101,7 +103,8 @@ def parts(n_faces: int, repeats: int, clip_spec: str, precision: str = "fp32", t
         return 1000 * statistics.median(times)
 
     with deterministic(h.device):
-        row = {"faces": h.mesh.n_faces, "CLIP precision": precision, "field pts": len(union), "pixels": sum(len(v.pixels) for v in views)}
+        row = {"faces": h.mesh.n_faces, "CLIP precision": precision, "field precision": field_precision,
+               "field pts": len(union), "pixels": sum(len(v.pixels) for v in views)}
         row.update({f"{k} (ms)": cpu_ms(fn) for k, fn in work.items()})
         row["sum of parts (ms)"] = sum(row[f"{k} (ms)"] for k in work)
         # the floor under the field: its products at the rate of a large fp32 product on this CPU
@@ -127,6 +130,8 @@ def main():
     parser.add_argument("--repeats", type=int, default=10)
     parser.add_argument("--clip", default="hl-tiny:random")
     parser.add_argument("--precision", default="fp32", choices=["fp32", "bf16", "fp16"], help="CLIP's precision")
+    parser.add_argument("--field-precision", default="fp32", choices=["fp32", "bf16", "bf16-hidden"],
+                        help="the field's training arithmetic: an experiment (bench_precision.py's train_field_in_bf16)")
     parser.add_argument("--threads", type=int, default=1,
                         help="torch threads (default 1: CPU time; more: wall time, the pool's work included)")
     args = parser.parse_args()
@@ -135,7 +140,11 @@ def main():
     logging.getLogger("hl").setLevel(logging.ERROR)
     if args.threads < 1:
         parser.error("--threads must be at least 1")
-    rows = [parts(n, args.repeats, args.clip, args.precision, args.threads) for n in args.faces]
+    if args.field_precision != "fp32":
+        from bench_precision import train_field_in_bf16
+
+        train_field_in_bf16(hidden_only=args.field_precision == "bf16-hidden")
+    rows = [parts(n, args.repeats, args.clip, args.precision, args.threads, args.field_precision) for n in args.faces]
     what = "CPU time" if args.threads == 1 else "wall time"
     print_table(rows, f"{what} per part of an iteration, forward + backward ({args.threads} torch thread"
                       f"{'s' * (args.threads > 1)}, {args.clip}, medians of {args.repeats})")
