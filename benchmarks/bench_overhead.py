@@ -34,7 +34,7 @@ sys.path.insert(0, str(Path(__file__).parent))
 from common import bumpy_sphere, print_table, speed_probe  # noqa: E402
 
 
-def field_product_flops(mlp, n_points: int) -> float:
+def field_product_flops(mlp, n_points: int) -> int:
     """Floating-point operations of the field's matrix products, forward + backward, at ``n_points``.
 
     Each Linear layer (in, out) costs 2 n in out forward and as much for its weight gradient; every
